@@ -1,0 +1,87 @@
+"""YAML -> validated, frozen configuration objects, with errors that name the key path and the file."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any, TypeVar
+
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from irb6_hil.errors import ConfigError
+
+ModelT = TypeVar("ModelT", bound=BaseModel)
+
+
+def read_yaml(path: Path) -> dict[str, Any]:
+    """Read a YAML mapping from ``path``; any problem is a ConfigError naming the file."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read config file: {err.strerror}") from err
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {err}") from err
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: the top level must be a mapping, got {type(data).__name__}")
+    return data
+
+
+def apply_override(data: dict[str, Any], assignment: str, source: str = "--set") -> None:
+    """Apply one ``key.path=value`` override in place; the value is parsed as YAML."""
+    key_path, sep, raw_value = assignment.partition("=")
+    if not sep or not key_path.strip():
+        raise ConfigError(f"{source} {assignment!r}: expected key.path=value")
+    try:
+        value = yaml.safe_load(raw_value)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{source} {assignment!r}: value is not valid YAML: {err}") from err
+    keys = key_path.strip().split(".")
+    node: dict[str, Any] = data
+    for depth, key in enumerate(keys[:-1]):
+        child = node.get(key)
+        if child is None:
+            child = {}
+            node[key] = child
+        if not isinstance(child, dict):
+            where = ".".join(keys[: depth + 1])
+            raise ConfigError(f"{source} {assignment!r}: {where} is not a mapping")
+        node = child
+    node[keys[-1]] = value
+
+
+def format_validation_error(err: ValidationError, source: str) -> str:
+    """One line per problem: ``file: key.path: message``."""
+    lines = []
+    for problem in err.errors():
+        location = ".".join(str(part) for part in problem["loc"]) or "(top level)"
+        message = problem["msg"]
+        if problem["type"] == "extra_forbidden":
+            message = "unknown key"
+        lines.append(f"{source}: {location}: {message}")
+    return "\n".join(lines)
+
+
+def validate(model: type[ModelT], data: Mapping[str, Any], source: str) -> ModelT:
+    """Validate ``data`` strictly (JSON mode: lists become tuples, strings never become numbers)."""
+    try:
+        payload = json.dumps(data)
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{source}: value cannot be represented: {err}") from err
+    try:
+        return model.model_validate_json(payload)
+    except ValidationError as err:
+        raise ConfigError(format_validation_error(err, source)) from err
+
+
+def load_model(model: type[ModelT], path: Path, overrides: Iterable[str] = ()) -> ModelT:
+    """Load ``path`` into ``model``, applying ``key.path=value`` overrides first."""
+    data = read_yaml(path)
+    for assignment in overrides:
+        apply_override(data, assignment)
+    return validate(model, data, str(path))

@@ -1,0 +1,1 @@
+"""The contact task: approach, settle, slide, retract."""
