@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -15,6 +16,27 @@ from irb6_hil.errors import ConfigError
 ModelT = TypeVar("ModelT", bound=BaseModel)
 
 
+class _ConfigYamlLoader(yaml.SafeLoader):
+    """SafeLoader that also reads ``1e5`` and ``1.0e5`` as floats.
+
+    PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent, so ``1.0e5`` would
+    silently become a string; engineers write stiffnesses that way all the time.
+    """
+
+
+_FLOAT_PATTERN = re.compile(
+    r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""",
+    re.VERBOSE,
+)
+_ConfigYamlLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float", _FLOAT_PATTERN, list("-+0123456789.")
+)
+
+
 def read_yaml(path: Path) -> dict[str, Any]:
     """Read a YAML mapping from ``path``; any problem is a ConfigError naming the file."""
     try:
@@ -22,7 +44,7 @@ def read_yaml(path: Path) -> dict[str, Any]:
     except OSError as err:
         raise ConfigError(f"{path}: cannot read config file: {err.strerror}") from err
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_ConfigYamlLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: not valid YAML: {err}") from err
     if data is None:
@@ -38,7 +60,7 @@ def apply_override(data: dict[str, Any], assignment: str, source: str = "--set")
     if not sep or not key_path.strip():
         raise ConfigError(f"{source} {assignment!r}: expected key.path=value")
     try:
-        value = yaml.safe_load(raw_value)
+        value = yaml.load(raw_value, Loader=_ConfigYamlLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as err:
         raise ConfigError(f"{source} {assignment!r}: value is not valid YAML: {err}") from err
     keys = key_path.strip().split(".")
@@ -63,6 +85,8 @@ def format_validation_error(err: ValidationError, source: str) -> str:
         message = problem["msg"]
         if problem["type"] == "extra_forbidden":
             message = "unknown key"
+        elif problem["type"].endswith("_type"):
+            message = f"{message}, got {problem['input']!r}"
         lines.append(f"{source}: {location}: {message}")
     return "\n".join(lines)
 

@@ -1,0 +1,55 @@
+# The paper's first experiment (Kamnik, Matko, Bajd, section 4, figure 4): approach a horizontal
+# wooden table along -z at 20 mm/s, hold fR,z = -40 N, slide along +y at 100 mm/s.
+# Units are SI throughout; see DESIGN.md "Units and signs".
+
+controller:
+  impedance:
+    # The paper does not give M, B, K. These are the prototype's values (M = 0.05 N s^2/mm,
+    # B = 2 N s/mm, K = 1 N/mm) in SI; check-config shows they are stable over 1e4..2e5 N/m.
+    mass_n_s2_per_m: [50.0, 50.0, 50.0]
+    damping_n_s_per_m: [2000.0, 2000.0, 2000.0]
+    stiffness_n_per_m: [1000.0, 1000.0, 1000.0]
+  reference_model:
+    zeta: 1.0
+    omega_rad_per_s: 5.0
+  adaptation:
+    law: paper
+    f_sign: derived
+    wp_per_s: 5.0            # paper: wp = 5
+    paper:
+      # The paper's gains read in mm/N units; in SI each is the printed number times 1e-3.
+      a1: 1.1e-4             # paper: a1 = 0.11
+      a2: 1.1e-5             # paper: a2 = 0.011
+      b1: 2.0e-8             # paper: b1 = 2e-5
+      b2: 5.0e-8             # paper: b2 = 5e-5
+      c1: 1.0e-11            # paper: c1 = 1e-8
+      c2: 1.0e-11            # paper: c2 = 1e-8
+    bounds:
+      f_offset_m: 0.02
+      kp_max_m_per_n: 1.0e-5
+      kd_max_m_s_per_n: 1.0e-6
+
+plant:
+  servo:
+    model: lag
+    tau_s: 0.025             # [E] nominal velocity-loop lag of the IRb 6 servo
+    delay_samples: 1
+  environment:
+    surface: flat
+    height_m: 0.0
+    stiffness_n_per_m: 1.0e5 # [E] wooden table, lower end of 1e5..1e6
+    damping_n_s_per_m: 100.0
+    friction_mu: 0.3         # [S] dry wood, kinetic
+  seed: 1
+
+stability:
+  env_stiffness_min_n_per_m: 1.0e4
+  env_stiffness_max_n_per_m: 2.0e5
+
+task:
+  start_position_m: [0.67, 0.0, 0.02]
+  force_setpoint_n: -40.0
+  approach_speed_m_per_s: 0.020
+  settle_s: 2.5
+  slide_speed_m_per_s: 0.100
+  slide_distance_m: 0.3

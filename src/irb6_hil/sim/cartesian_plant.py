@@ -1,0 +1,63 @@
+"""The Cartesian simulator: per-axis servo, the environment and the force sensor.
+
+Each cycle the plant is read (true force from the tool's position and velocity, then the sensor
+model), the controller computes xC, and ``step`` moves the tool for one period.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from irb6_hil.sim.config import PlantConfig
+from irb6_hil.sim.environment import Environment
+from irb6_hil.sim.sensor_model import SensorModel
+from irb6_hil.sim.servo import IdealPositionServo, LagServo
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class CartesianPlant:
+    """Tool position per Cartesian axis under ideal position control or the lag servo model."""
+
+    def __init__(self, config: PlantConfig, dt_s: float, start_position_m: FloatArray) -> None:
+        self.config = config
+        self.dt_s = dt_s
+        self.time_s = 0.0
+        self.environment = Environment(config.environment)
+        self.sensor = SensorModel(config.sensor, dt_s, np.random.default_rng(config.seed))
+        self._ideal = config.servo.model == "ideal"
+        self._gain = config.servo.position_gain_per_s
+        start = np.asarray(start_position_m, dtype=np.float64)
+        self._lag = LagServo(config.servo, dt_s, start)
+        self._position_servo = IdealPositionServo(dt_s, start)
+
+    @property
+    def position(self) -> FloatArray:
+        """Tool position (m)."""
+        return self._position_servo.position if self._ideal else self._lag.position
+
+    @property
+    def velocity(self) -> FloatArray:
+        """Tool velocity (m/s)."""
+        return self._position_servo.velocity if self._ideal else self._lag.velocity
+
+    def true_force(self) -> FloatArray:
+        """Force the tool exerts on the environment now (N)."""
+        return self.environment.force(self.position, self.velocity)
+
+    def measure_force(self) -> FloatArray:
+        """One sample of the force sensor (lag, noise, quantisation)."""
+        return self.sensor.measure(self.true_force())
+
+    def velocity_command(self, xc: FloatArray, xc_dot: FloatArray) -> FloatArray:
+        """The world-coordinate position loop: xC' + Kx (xC - x)."""
+        return xc_dot + self._gain * (xc - self.position)
+
+    def step(self, xc: FloatArray, xc_dot: FloatArray) -> None:
+        """Move the tool for one period towards the commanded position and velocity."""
+        if self._ideal:
+            self._position_servo.step_to(xc)
+        else:
+            self._lag.step(self.velocity_command(xc, xc_dot))
+        self.time_s += self.dt_s
