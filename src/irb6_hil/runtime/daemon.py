@@ -1,0 +1,321 @@
+"""The daemon: a ControlCycle run at a fixed rate on its own thread, steered through a socket.
+
+Threads: the caller's (main) thread installs the signal handlers, starts the control-socket thread
+and the loop thread, then only waits. The loop thread opens the cycle, applies the real-time set-up
+to itself, and runs ``wait -> step -> commands -> publish -> notify`` every slot until a stop has
+run to its end; then it closes the cycle. Every ControlCycle call comes from the loop thread.
+
+Lifecycle: the cycle comes up IDLE; READY=1 goes to systemd after the first cycle; SIGTERM/SIGINT,
+``duration_s`` or (with ``exit_when_done``) the end of the task begin a controlled stop, which
+the loop keeps stepping until ``cycle.is_stopped()``; exit code 0, or 1 if the cycle failed or did
+not stop within ``stop_timeout_s``.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import FrameType
+from typing import Any
+
+import structlog
+
+from irb6_hil.errors import Irb6Error
+from irb6_hil.logging_setup import ThrottledEvent
+from irb6_hil.runtime.clock import Clock, MonotonicClock
+from irb6_hil.runtime.commands import CommandQueue
+from irb6_hil.runtime.config import RuntimeConfig
+from irb6_hil.runtime.control_socket import ControlSocketServer
+from irb6_hil.runtime.cycle_api import ControlCycle, SlotInfo
+from irb6_hil.runtime.realtime import RealtimeReport, SlackCollector, apply_realtime, restore_gc
+from irb6_hil.runtime.scheduler import FixedRateScheduler
+from irb6_hil.runtime.sd_notify import SdNotifier
+
+_log = structlog.get_logger("irb6_hil.runtime.daemon")
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonOptions:
+    """Command-line choices of `irb6-hil run`."""
+
+    duration_s: float | None = None  # begin a controlled stop after this long
+    autostart: bool = False  # send "start" right after the first cycle
+    exit_when_done: bool = False  # begin a controlled stop once cycle.task_done()
+    control_socket: bool = True  # serve the control socket (tests may run without)
+
+
+@dataclass(slots=True)
+class DaemonResult:
+    """How a run ended."""
+
+    exit_code: int = 0
+    reason: str = ""  # SIGTERM, SIGINT, duration, task-done, request, error, autostart-refused
+    final_snapshot: dict[str, Any] = field(default_factory=dict)  # taken just before close()
+    stats: dict[str, Any] = field(default_factory=dict)
+    task_done: bool = False
+
+
+class Daemon:
+    """Runs one ControlCycle; ``run()`` blocks until the daemon has stopped."""
+
+    def __init__(
+        self,
+        cycle: ControlCycle,
+        config: RuntimeConfig,
+        options: DaemonOptions | None = None,
+        *,
+        clock: Clock | None = None,
+        notifier: SdNotifier | None = None,
+        apply_realtime_setup: bool = True,
+    ) -> None:
+        self._cycle = cycle
+        self._config = config
+        self._options = options or DaemonOptions()
+        self._clock = clock or MonotonicClock()
+        self._notifier = notifier or SdNotifier()
+        self._apply_rt = apply_realtime_setup
+        self.scheduler = FixedRateScheduler(config.period_ns, self._clock)
+        self.commands = CommandQueue(config.control_socket.max_queued_commands)
+        self._server: ControlSocketServer | None = None
+        self._stop_reason: str | None = None  # set from any thread; the loop acts on it
+        self._ready = threading.Event()
+        self._finished = threading.Event()
+        self._published: dict[str, Any] = {"state": "STARTING"}
+        self._stopping = False
+        self._realtime = RealtimeReport()
+        self._watchdog_sent = 0
+        self._result = DaemonResult()
+        self._started_ns = 0
+        self._overrun_log = ThrottledEvent(
+            _log, "loop.overrun", config.overrun.log_interval_s, clock=self._clock.now_ns
+        )
+
+    # -- control from other threads ----------------------------------------------------------
+
+    def request_stop(self, reason: str = "request") -> None:
+        """Begin a controlled stop (thread-safe, async-signal-safe: sets one attribute)."""
+        if self._stop_reason is None:
+            self._stop_reason = reason
+
+    def wait_ready(self, timeout_s: float) -> bool:
+        """True once the first cycle has run (for tests and embedding)."""
+        return self._ready.wait(timeout_s)
+
+    @property
+    def socket_path(self) -> str:
+        """Where the control socket listens."""
+        return self._config.socket_path
+
+    def status(self) -> dict[str, Any]:
+        """The last published snapshot merged with timing statistics (any thread)."""
+        reply = dict(self._published)
+        runtime = self.scheduler.stats()
+        runtime.update(
+            uptime_s=(self._clock.now_ns() - self._started_ns) / 1e9 if self._started_ns else 0.0,
+            ready=self._ready.is_set(),
+            stopping=self._stopping,
+            pid=os.getpid(),
+            realtime=self._realtime.as_dict(),
+            watchdog_pings=self._watchdog_sent,
+            commands_applied=self.commands.applied,
+        )
+        reply["runtime"] = runtime
+        return reply
+
+    # -- the caller's thread -----------------------------------------------------------------
+
+    def run(self) -> DaemonResult:
+        """Serve the socket, run the loop thread, wait for it; returns how the run ended."""
+        restore = self._install_signal_handlers()
+        try:
+            if self._options.control_socket:
+                self._server = ControlSocketServer(self._config, self.status, self.commands)
+                self._server.start()  # created here, not by the loop thread: no SCHED_FIFO
+            loop = threading.Thread(target=self._loop_main, name="irb6-loop")
+            loop.start()
+            while loop.is_alive():
+                loop.join(0.25)  # wakes for signal handlers in between
+        finally:
+            if self._server is not None:
+                self._server.stop()
+            self.commands.close()
+            restore()
+        self._notifier.close()
+        return self._result
+
+    def _install_signal_handlers(self) -> Any:
+        if threading.current_thread() is not threading.main_thread():
+            return lambda: None
+
+        def handler(signum: int, _frame: FrameType | None) -> None:
+            self.request_stop(signal.Signals(signum).name)
+
+        previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
+
+        def restore() -> None:
+            for sig, old in previous.items():
+                signal.signal(sig, old)
+
+        return restore
+
+    # -- the loop thread ---------------------------------------------------------------------
+
+    def _loop_main(self) -> None:
+        cycle = self._cycle
+        try:
+            cycle.open()
+        except Exception as err:
+            _log.error(
+                "daemon.open_failed", error=str(err), exc_info=not isinstance(err, Irb6Error)
+            )
+            self._result.exit_code, self._result.reason = 1, "error"
+            self._close_cycle()
+            return
+        try:
+            if self._apply_rt:
+                self._realtime = apply_realtime(self._config.realtime)
+            self._loop()
+        except Exception as err:
+            _log.error("daemon.loop_failed", error=str(err), exc_info=True)
+            self._result.exit_code, self._result.reason = 1, "error"
+        finally:
+            self._finish()
+
+    def _finish(self) -> None:
+        if self._realtime.gc_frozen:
+            restore_gc()
+        try:
+            self._result.final_snapshot = self._cycle.snapshot()
+            self._result.task_done = self._cycle.task_done()
+        except Exception as err:
+            _log.error("daemon.final_snapshot_failed", error=str(err), exc_info=True)
+        self._close_cycle()
+        self._result.stats = self.scheduler.stats()
+        self._overrun_log.poll()
+        self._finished.set()
+        _log.info(
+            "daemon.stopped",
+            reason=self._result.reason,
+            exit_code=self._result.exit_code,
+            cycles=self.scheduler.cycles,
+            skipped_slots=self.scheduler.skipped_total,
+        )
+
+    def _close_cycle(self) -> None:
+        try:
+            self._cycle.close()
+        except Exception as err:
+            _log.error("daemon.close_failed", error=str(err), exc_info=True)
+            self._result.exit_code = 1
+
+    def _loop(self) -> None:
+        """The fixed-rate loop. Real-time from ``wait()`` to ``end()``."""
+        cfg, sched, cycle = self._config, self.scheduler, self._cycle
+        notifier, commands = self._notifier, self.commands
+        per_cycle = cfg.control_socket.commands_per_cycle
+        collector = SlackCollector(int(sched.period_ns * cfg.realtime.gc_min_slack_fraction))
+        duration_ns = int(self._options.duration_s * 1e9) if self._options.duration_s else 0
+        stop_timeout_ns = int(cfg.stop_timeout_s * 1e9)
+        wd_interval = notifier.watchdog_interval_ns // 2 if cfg.watchdog else 0
+        max_consecutive = cfg.overrun.max_consecutive
+        exit_when_done = self._options.exit_when_done
+        next_wd = 0
+        stop_began = 0
+        status_key: tuple[Any, Any] = ("", "")
+        sched.start()
+        self._started_ns = sched.start_ns
+        while True:
+            slot = sched.wait()
+            if self._stop_reason is not None and not self._stopping:
+                stop_began = slot.wake_ns
+                self._begin_stop()
+            cycle.step(slot)
+            if slot.overrun:
+                self._on_overrun(slot)
+            else:
+                self._overrun_log.poll()
+            if not self._ready.is_set():
+                self._first_cycle_done()
+            commands.drain(self._apply_command, per_cycle)
+            snapshot = cycle.snapshot()
+            self._published = snapshot
+            key = (snapshot.get("state"), snapshot.get("phase"))
+            if key != status_key:
+                status_key = key
+                notifier.status(_status_text(key))
+            if (
+                wd_interval
+                and slot.wake_ns >= next_wd
+                and sched.consecutive_overruns < max_consecutive
+            ):
+                notifier.watchdog()
+                self._watchdog_sent += 1
+                next_wd = slot.wake_ns + wd_interval
+            if self._stopping:
+                if cycle.is_stopped():
+                    break
+                if slot.wake_ns - stop_began > stop_timeout_ns:
+                    _log.error(
+                        "daemon.stop_timeout", timeout_s=cfg.stop_timeout_s, state=cycle.state
+                    )
+                    self._result.exit_code = 1
+                    break
+            elif duration_ns and slot.wake_ns - sched.start_ns >= duration_ns:
+                self.request_stop("duration")
+            elif exit_when_done and cycle.task_done():
+                self.request_stop("task-done")
+            sched.end()
+            collector.maybe_collect(sched.time_left_ns())
+
+    def _begin_stop(self) -> None:
+        self._stopping = True
+        self._result.reason = self._stop_reason or "request"
+        self._cycle.request_stop()
+        self._notifier.stopping()
+        _log.info("daemon.stopping", reason=self._result.reason, state=self._cycle.state)
+
+    def _first_cycle_done(self) -> None:
+        self._ready.set()
+        self._notifier.ready(_status_text((self._cycle.state, None)))
+        _log.info(
+            "daemon.ready",
+            rate_hz=self._config.rate_hz,
+            socket=self._config.socket_path if self._options.control_socket else None,
+            state=self._cycle.state,
+        )
+        if self._options.autostart:
+            reply = self._apply_command("start", {})
+            if not reply["ok"]:
+                _log.error("daemon.autostart_refused", error=reply["error"])
+                self._result.exit_code = 1
+                self.request_stop("autostart-refused")
+
+    def _on_overrun(self, slot: SlotInfo) -> None:
+        self._overrun_log(
+            slot=slot.index,
+            skipped=slot.skipped,
+            late_ms=round(
+                (slot.wake_ns - slot.deadline_ns + slot.skipped * self.scheduler.period_ns) / 1e6, 3
+            ),
+            consecutive=self.scheduler.consecutive_overruns,
+            skipped_total=self.scheduler.skipped_total,
+        )
+
+    def _apply_command(self, name: str, args: Mapping[str, Any]) -> dict[str, Any]:
+        """Run one command on the loop thread; refusals become error replies."""
+        try:
+            fields = self._cycle.command(name, args)
+        except Irb6Error as err:
+            return {"ok": False, "error": str(err)}
+        except Exception as err:  # a bug in the cycle: log it loudly, keep the loop alive
+            _log.error("daemon.command_failed", cmd=name, error=repr(err), exc_info=True)
+            return {"ok": False, "error": f"internal error in {name}: {err!r}"}
+        return {**fields, "ok": True}
+
+
+def _status_text(key: tuple[Any, Any]) -> str:
+    state, phase = key
+    return f"{state} ({phase})" if phase else str(state)

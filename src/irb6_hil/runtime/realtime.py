@@ -1,0 +1,173 @@
+"""Real-time set-up of the loop thread: SCHED_FIFO, CPU affinity, mlockall, a frozen GC.
+
+Call :func:`apply_realtime` from the loop thread itself after start-up (the scheduling policy and
+the affinity are per thread on Linux; threads created later by that thread inherit them, so create
+socket and writer threads from another thread). Each step the OS refuses is logged once as a
+warning that says what to grant, and skipped: the daemon still runs, only with worse timing.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import gc
+import os
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+import structlog
+
+from irb6_hil.runtime.config import RealtimeConfig
+
+MCL_CURRENT = 1
+MCL_FUTURE = 2
+MCL_ONFAULT = 4
+
+_log = structlog.get_logger("irb6_hil.runtime.realtime")
+
+
+@dataclass(slots=True)
+class RealtimeReport:
+    """What was applied; ``warnings`` lists what was refused."""
+
+    sched_fifo: bool = False
+    priority: int = 0
+    cpu_affinity: tuple[int, ...] = ()
+    mlockall: bool = False
+    gc_frozen: bool = False
+    warnings: list[str] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain JSON values (for status)."""
+        return {
+            "sched_fifo": self.sched_fifo,
+            "priority": self.priority,
+            "cpu_affinity": list(self.cpu_affinity),
+            "mlockall": self.mlockall,
+            "gc_frozen": self.gc_frozen,
+            "warnings": list(self.warnings),
+        }
+
+
+def _warn(report: RealtimeReport, event: str, **fields: Any) -> None:
+    report.warnings.append(event)
+    _log.warning(event, **fields)
+
+
+def _set_fifo(config: RealtimeConfig, report: RealtimeReport) -> None:
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(config.priority))
+    except OSError as err:
+        _warn(
+            report,
+            "realtime.sched_fifo_refused",
+            priority=config.priority,
+            error=err.strerror,
+            hint="grant CAP_SYS_NICE or LimitRTPRIO (the systemd unit does); the loop runs "
+            "under SCHED_OTHER and its latency is not bounded",
+        )
+        return
+    report.sched_fifo = True
+    report.priority = config.priority
+
+
+def _set_affinity(config: RealtimeConfig, report: RealtimeReport) -> None:
+    try:
+        os.sched_setaffinity(0, config.cpu_affinity)
+    except (OSError, ValueError) as err:
+        _warn(
+            report,
+            "realtime.cpu_affinity_refused",
+            cpus=list(config.cpu_affinity),
+            available=sorted(os.sched_getaffinity(0)),
+            error=str(err),
+            hint="list CPUs that exist and that the cgroup allows",
+        )
+        return
+    report.cpu_affinity = tuple(sorted(os.sched_getaffinity(0)))
+
+
+def _lock_memory(config: RealtimeConfig, report: RealtimeReport) -> None:
+    flags = MCL_CURRENT | MCL_FUTURE | (MCL_ONFAULT if config.mlock_on_fault else 0)
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        result = libc.mlockall(ctypes.c_int(flags))
+        error = ctypes.get_errno() if result != 0 else 0
+    except (OSError, AttributeError) as err:
+        _warn(report, "realtime.mlockall_unavailable", error=str(err))
+        return
+    if error:
+        _warn(
+            report,
+            "realtime.mlockall_refused",
+            error=os.strerror(error),
+            hint="grant CAP_IPC_LOCK or LimitMEMLOCK=infinity (the systemd unit does); pages "
+            "may be swapped out and a cycle may stall on a page fault",
+        )
+        return
+    report.mlockall = True
+
+
+def freeze_gc() -> None:
+    """Collect everything once, move the survivors to the permanent generation, stop the GC."""
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+
+
+def apply_realtime(config: RealtimeConfig) -> RealtimeReport:
+    """Apply the configured set-up to the calling thread (and the process for mlockall and GC)."""
+    report = RealtimeReport()
+    sys.setswitchinterval(config.gil_switch_interval_s)
+    if config.cpu_affinity:
+        _set_affinity(config, report)
+    if config.mlockall:
+        _lock_memory(config, report)
+    if config.sched_fifo:
+        _set_fifo(config, report)
+    if config.gc_freeze:
+        freeze_gc()
+        report.gc_frozen = True
+    _log.info("realtime.applied", **report.as_dict())
+    return report
+
+
+class SlackCollector:
+    """Runs the young generations' garbage collection only where the loop has time to spare.
+
+    With the GC disabled nothing is collected automatically. After each cycle the loop calls
+    :meth:`maybe_collect` with the time left before the next slot: generation 0 is collected once
+    its allocation count passes the threshold, generation 1 once it holds enough collections, and
+    only when at least ``min_slack_ns`` remain. Older generations are never collected while the loop
+    runs (they hold start-up objects, frozen). Real-time: one ``gc.get_count`` when nothing is due.
+    """
+
+    __slots__ = ("_gen0_threshold", "_gen1_threshold", "_min_slack_ns", "collections")
+
+    def __init__(self, min_slack_ns: int) -> None:
+        thresholds = gc.get_threshold()
+        self._gen0_threshold = thresholds[0] or 700
+        self._gen1_threshold = thresholds[1] or 10
+        self._min_slack_ns = min_slack_ns
+        self.collections = 0
+
+    def maybe_collect(self, slack_ns: int) -> bool:
+        """Collect if due and there is slack; returns True if it collected."""
+        if slack_ns < self._min_slack_ns:
+            return False
+        gen0, gen1, _ = gc.get_count()
+        if gen1 >= self._gen1_threshold:
+            gc.collect(1)
+        elif gen0 >= self._gen0_threshold:
+            gc.collect(0)
+        else:
+            return False
+        self.collections += 1
+        return True
+
+
+def restore_gc() -> None:
+    """Undo :func:`freeze_gc` (tests and the end of a run)."""
+    gc.unfreeze()
+    gc.enable()
