@@ -14,6 +14,8 @@ from irb6_hil.errors import Irb6Error
 COMMANDS: tuple[str, ...] = (
     "irb6_hil.commands.sim",
     "irb6_hil.commands.check_config",
+    "irb6_hil.commands.run",
+    "irb6_hil.commands.control",
 )
 
 

@@ -157,8 +157,8 @@ class ThrottledEvent:
 
     Call it like a log method: ``overrun(skipped=3)``. The first occurrence is logged at once; the
     ones inside the interval only bump ``suppressed``. ``poll()`` (cheap, once a cycle) logs a
-    summary with the last fields and ``suppressed=N`` once the interval has passed, so a burst is
-    never lost when it stops. Real-time: one clock read and a compare when nothing is due.
+    summary (the last fields, ``suppressed=N``, ``summary=True``) once the interval has passed,
+    so a burst is never lost when it stops. Real-time: one clock read and a compare when idle.
     """
 
     __slots__ = (
@@ -204,7 +204,14 @@ class ThrottledEvent:
         now = self._clock()
         if now < self._next_ns:
             return False
-        self._emit(now, self._last_fields)
+        self._emit(now, {**self._last_fields, "summary": True})
+        return True
+
+    def flush(self) -> bool:
+        """Log the suppressed count now, whatever the interval (at shutdown)."""
+        if not self.suppressed:
+            return False
+        self._emit(self._clock(), {**self._last_fields, "summary": True})
         return True
 
     def _emit(self, now: int, fields: dict[str, Any]) -> None:

@@ -1,4 +1,4 @@
-"""Runtime section of the configuration: loop rate, real-time set-up, overrun policy, control socket."""
+"""Runtime section of the configuration: loop rate, real-time set-up, overruns, control socket."""
 
 from __future__ import annotations
 
@@ -13,17 +13,19 @@ _OCTAL_MODE = re.compile(r"^0?o?([0-7]{3,4})$")
 
 
 class RealtimeConfig(Section):
-    """Real-time set-up of the loop thread. Each step that the OS refuses is warned about and skipped."""
+    """Real-time set-up of the loop thread. A step the OS refuses is warned about and skipped."""
 
     sched_fifo: bool = Field(default=True, description="run the loop thread under SCHED_FIFO")
     priority: int = Field(default=80, ge=1, le=99, description="SCHED_FIFO priority (1..99)")
     cpu_affinity: tuple[int, ...] = Field(
         default=(), description="CPUs the loop thread may run on; empty = leave as inherited"
     )
-    mlockall: bool = Field(default=True, description="lock all current and future memory (no paging)")
+    mlockall: bool = Field(
+        default=True, description="lock all current and future memory (no paging)"
+    )
     mlock_on_fault: bool = Field(
         default=False,
-        description="MCL_ONFAULT: lock pages when first touched instead of populating every mapping",
+        description="MCL_ONFAULT: lock pages when first touched, not by populating every mapping",
     )
     gc_freeze: bool = Field(
         default=True,

@@ -194,7 +194,7 @@ class Daemon:
             _log.error("daemon.final_snapshot_failed", error=str(err), exc_info=True)
         self._close_cycle()
         self._result.stats = self.scheduler.stats()
-        self._overrun_log.poll()
+        self._overrun_log.flush()
         self._finished.set()
         _log.info(
             "daemon.stopped",

@@ -1,0 +1,119 @@
+"""`irb6-hil run`: the control daemon in the foreground (systemd runs exactly this)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from irb6_hil.errors import ConfigError, Irb6Error
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``run`` subcommand."""
+    parser = subparsers.add_parser(
+        "run",
+        help="run the control daemon (comes up idle; steer it with status/start/stop/...)",
+        description="Open the drivers, come up IDLE, run the control loop at runtime.rate_hz "
+        "until SIGTERM/SIGINT or --duration; a stop is always a controlled one.",
+    )
+    parser.add_argument("--config", required=True, type=Path, metavar="FILE")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.add_argument("--autostart", action="store_true", help="start the configured task")
+    parser.add_argument(
+        "--exit-when-done",
+        action="store_true",
+        help="stop once the task has finished and print its metrics",
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config value, e.g. runtime.rate_hz=250 (repeatable)",
+    )
+    parser.add_argument("--log-level", default="info", choices=("debug", "info", "warning"))
+    parser.add_argument(
+        "--log-format",
+        default="auto",
+        choices=("auto", "json", "console"),
+        help="auto: JSON lines unless stderr is a terminal",
+    )
+    parser.set_defaults(handler=_run)
+
+
+def _build_cycle(config: Any, config_path: Path) -> Any:
+    try:
+        cycle_factory = importlib.import_module("irb6_hil.runtime.cycle_factory")
+    except ModuleNotFoundError as err:
+        if err.name != "irb6_hil.runtime.cycle_factory":
+            raise
+        raise Irb6Error(
+            "this build has no data-path cycle (irb6_hil.runtime.cycle_factory)"
+        ) from err
+    return cycle_factory.build_cycle(config, config_path)  # the lead's ControlCycle
+
+
+def _run(args: argparse.Namespace) -> int:
+    from irb6_hil.config import load_config
+    from irb6_hil.logging_setup import configure_logging, shutdown_logging
+    from irb6_hil.runtime.daemon import Daemon, DaemonOptions
+
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise ConfigError(f"--duration {args.duration}: must be a positive number of seconds")
+    configure_logging(args.log_level, args.log_format)
+    try:
+        config = load_config(args.config, args.overrides)
+        cycle = _build_cycle(config, args.config)
+        options = DaemonOptions(
+            duration_s=args.duration,
+            autostart=args.autostart,
+            exit_when_done=args.exit_when_done,
+        )
+        result = Daemon(cycle, config.runtime, options).run()
+    finally:
+        shutdown_logging()
+    if args.exit_when_done:
+        metrics = result.final_snapshot.get("metrics")
+        if isinstance(metrics, Mapping) and metrics:
+            print(format_metrics(metrics))
+        elif result.task_done:
+            print("task done; the cycle reported no metrics", file=sys.stderr)
+        else:
+            print(f"the task did not finish (stop: {result.reason})", file=sys.stderr)
+    return result.exit_code
+
+
+def _flatten(metrics: Mapping[str, Any], prefix: str = "") -> list[tuple[str, Any]]:
+    rows: list[tuple[str, Any]] = []
+    for key, value in metrics.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            rows.extend(_flatten(value, name + "."))
+        else:
+            rows.append((name, value))
+    return rows
+
+
+def _format_value(value: Any) -> str:
+    if isinstance(value, bool) or value is None:
+        return str(value)
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_format_value(v) for v in value) + "]"
+    return str(value)
+
+
+def format_metrics(metrics: Mapping[str, Any]) -> str:
+    """A two-column table of (nested) metrics: name, value."""
+    rows = _flatten(metrics)
+    width = max((len(name) for name, _ in rows), default=6)
+    lines = [f"{'metric':<{width}}  value", f"{'-' * width}  {'-' * 12}"]
+    lines += [f"{name:<{width}}  {_format_value(value)}" for name, value in rows]
+    return "\n".join(lines)
