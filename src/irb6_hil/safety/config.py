@@ -1,9 +1,152 @@
-"""Safety section of the configuration (issue 7 fills this in)."""
+"""Safety section of the configuration: every threshold of the limit pipeline and the supervisor.
+
+Units are in the key names. Numbers marked [E] are estimates for the paper's task cell (a table at
+z = 0 in front of the robot, reference/robot-and-sensor.md); [S] comes from a standard. The joint
+limits and the motor speed limits are not here: they belong to the robot and come from its section.
+"""
 
 from __future__ import annotations
 
+from typing import Literal
+
+from pydantic import Field, model_validator
+
 from irb6_hil.config.base import Section
+
+Triple = tuple[float, float, float]
+StopCategoryValue = Literal[0, 1, 2]
+
+
+class Box(Section):
+    """An axis-aligned box in the base frame, m."""
+
+    min_m: Triple
+    max_m: Triple
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Box:
+        for axis, lo, hi in zip("xyz", self.min_m, self.max_m, strict=True):
+            if not lo < hi:
+                raise ValueError(f"{axis}: min_m ({lo}) must be below max_m ({hi})")
+        return self
+
+
+class StopCategories(Section):
+    """IEC 60204-1 stop category per reason: 0 = drives off at once, 1 = controlled stop then drives
+    off, 2 = controlled stop with drives kept on. Keys are the reason codes of ``safety.reasons``.
+
+    A controlled stop ramps the last safe velocity to zero, so it keeps moving the way it was going
+    for up to ``stop_ramp_s``. That is why the force trips default to 0: pushing on into a surface
+    that is already pressed too hard would make it worse.
+    """
+
+    non_finite: StopCategoryValue = 1
+    invalid_period: StopCategoryValue = 1
+    driver_fault: StopCategoryValue = 0  # a faulted drive has lost power anyway; take the rest off
+    sensor_fault: StopCategoryValue = 1
+    sensor_stale: StopCategoryValue = 1
+    force_ceiling: StopCategoryValue = 0
+    force_rate: StopCategoryValue = 0
+    workspace_measured: StopCategoryValue = 1
+    workspace_commanded: StopCategoryValue = 1
+    joint_limit: StopCategoryValue = 1
+    adaptation_bound: StopCategoryValue = 2
+    deadline_miss: StopCategoryValue = 1
+    contact_lost: StopCategoryValue = 2
+    control_error: StopCategoryValue = 1
+    driver_error: StopCategoryValue = 0
+    operator_stop: StopCategoryValue = 1  # stop command, SIGTERM: controlled stop, then power off
 
 
 class SafetyConfig(Section):
     """Thresholds of the limit pipeline and the supervisor."""
+
+    force_ceiling_n: Triple = Field(
+        default=(80.0, 80.0, 150.0),
+        description="[E] trip when |F| exceeds this on an axis (base frame);"
+        " below the JR3 full scale",
+    )
+    force_rate_limit_n_per_s: float = Field(
+        default=5.0e4,
+        gt=0.0,
+        description="[E] trip when |dF/dt| exceeds this on an axis; an approach at 20 mm/s into a"
+        " 1e6 N/m surface gives 2e4 N/s",
+    )
+    workspace_measured: Box = Field(
+        default=Box(min_m=(0.30, -0.50, -0.02), max_m=(1.10, 0.50, 0.60)),
+        description="[E] the measured tool position must stay inside (the table top is at z = 0)",
+    )
+    workspace_commanded: Box = Field(
+        default=Box(min_m=(0.30, -0.50, -0.10), max_m=(1.10, 0.50, 0.60)),
+        description="[E] the commanded tool position must stay inside; it lies below the surface by"
+        " F/K while pushing, hence the lower floor",
+    )
+    barrier_gain_per_s: float = Field(
+        default=4.0,
+        gt=0.0,
+        le=30.0,
+        description="velocity towards a workspace face or a joint range end is limited to this gain"
+        " times the remaining distance (a barrier: the command slows to zero at the boundary)",
+    )
+    cartesian_speed_limit_m_per_s: float = Field(
+        default=0.25, gt=0.0, le=0.75, description="[S] ISO 10218 reduced speed, 250 mm/s"
+    )
+    cartesian_accel_limit_m_per_s2: float = Field(
+        default=3.0,
+        gt=0.0,
+        le=50.0,
+        description="[E] limit on the change of the commanded tool velocity; below the servo's 5",
+    )
+    joint_limit_margin_rad: float = Field(
+        default=0.05,
+        ge=0.0,
+        le=0.5,
+        description="trip when a joint comes closer than this to an end of its range",
+    )
+    stale_sensor_cycles: int = Field(
+        default=3,
+        ge=1,
+        le=120,
+        description="trip on this many cycles in a row without a fresh sample",
+    )
+    deadline_miss_trip_count: int = Field(
+        default=3,
+        ge=1,
+        le=120,
+        description="trip on this many missed slots in a row (skipped slots count one each);"
+        " fewer hold the last safe command",
+    )
+    contact_lost_speed_m_per_s: float = Field(
+        default=0.02,
+        gt=0.0,
+        description="tool speed limit while contact is lost in a force phase (re-approach)",
+    )
+    contact_lost_distance_m: float = Field(
+        default=0.03,
+        gt=0.0,
+        le=0.5,
+        description="trip when the tool moved this far from where it lost contact without regaining"
+        " it (straight-line distance, measured tool position)",
+    )
+    adaptation_bound_max_s: float = Field(
+        default=2.0,
+        gt=0.0,
+        description="trip when an adaptive parameter stays at its bound this long in a force phase",
+    )
+    stop_ramp_s: float = Field(
+        default=0.5,
+        gt=0.0,
+        le=0.5,
+        description="a controlled stop ramps the velocity linearly to zero within this time",
+    )
+    categories: StopCategories = StopCategories()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> SafetyConfig:
+        if any(v <= 0.0 for v in self.force_ceiling_n):
+            raise ValueError("force_ceiling_n: every axis must be > 0")
+        if self.contact_lost_speed_m_per_s > self.cartesian_speed_limit_m_per_s:
+            raise ValueError(
+                "contact_lost_speed_m_per_s must not exceed cartesian_speed_limit_m_per_s"
+            )
+        return self

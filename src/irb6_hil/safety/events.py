@@ -1,0 +1,85 @@
+"""Structured events of the safety layer, queued by the supervisor and logged by the loop.
+
+The supervisor never logs: it appends an event to a bounded queue (dropping the oldest when nobody
+drains it, and counting the drops), and the loop drains the queue off the hot path and hands each
+event to its logger (``log.warning(event.kind, **event.fields())``) and to the recorder.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Final
+
+# Event kinds (the log event name).
+EVENT_STATE: Final = "safety_state"  # the supervisor changed state
+EVENT_TRIP: Final = "safety_trip"  # a trip was handled (first occurrence of its reason per stop)
+EVENT_STOP: Final = "safety_stop"  # a requested (operator) stop began
+EVENT_CLAMP_STARTED: Final = "safety_clamp_started"  # a limit began clamping
+EVENT_CLAMP_ENDED: Final = "safety_clamp_ended"  # a limit stopped clamping (``cycles`` = how long)
+
+EVENT_KINDS: Final[tuple[str, ...]] = (
+    EVENT_STATE,
+    EVENT_TRIP,
+    EVENT_STOP,
+    EVENT_CLAMP_STARTED,
+    EVENT_CLAMP_ENDED,
+)
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyEvent:
+    """One thing the loop should log. Fields that do not apply to a kind keep their defaults."""
+
+    kind: str  # one of EVENT_KINDS
+    cycle: int  # the supervisor's cycle count when it happened
+    reason: str = ""  # trip or stop reason code (safety.reasons), or the clamp name
+    category: int = -1  # stop category of a trip or a stop
+    message: str = ""  # human message
+    state: str = ""  # the state after the event
+    previous_state: str = ""  # the state before (state events)
+    cycles: int = 0  # how many cycles a clamp lasted (clamp ended)
+
+    def fields(self) -> dict[str, str | int]:
+        """The event's fields as log key-values (without ``kind``, which is the event name)."""
+        out: dict[str, str | int] = {"cycle": self.cycle}
+        if self.reason:
+            out["reason"] = self.reason
+        if self.category >= 0:
+            out["category"] = self.category
+        if self.message:
+            out["message"] = self.message
+        if self.state:
+            out["state"] = self.state
+        if self.previous_state:
+            out["previous_state"] = self.previous_state
+        if self.kind == EVENT_CLAMP_ENDED:
+            out["cycles"] = self.cycles
+        return out
+
+
+class EventQueue:
+    """A bounded FIFO of events: ``put`` never blocks or grows past ``capacity``."""
+
+    __slots__ = ("_queue", "dropped")
+
+    def __init__(self, capacity: int = 256) -> None:
+        if capacity < 1:
+            raise ValueError("capacity must be >= 1")
+        self._queue: deque[SafetyEvent] = deque(maxlen=capacity)
+        self.dropped = 0
+
+    def put(self, event: SafetyEvent) -> None:
+        """Append ``event``; when full, the oldest event is dropped and counted."""
+        if len(self._queue) == self._queue.maxlen:
+            self.dropped += 1
+        self._queue.append(event)
+
+    def drain(self) -> list[SafetyEvent]:
+        """Take every queued event, oldest first."""
+        events = list(self._queue)
+        self._queue.clear()
+        return events
+
+    def __len__(self) -> int:
+        return len(self._queue)

@@ -1,0 +1,315 @@
+"""The limits that only trip: non-finite values, period, driver, sensor, force, adaptation,
+deadlines.
+
+A limit is a small callable, ``limit(ctx) -> bool``: it returns True when it clamped the command in
+place, or raises :class:`~irb6_hil.errors.SafetyTrip`. Every ``__call__`` is real-time: no logging,
+no I/O, no allocation beyond small numpy temporaries; the f-string of a trip message is built only
+when the trip is raised. ``persisting_cause(reason, ctx)`` answers the supervisor's reset check: a
+message when the cause of ``reason`` is still present in ``ctx``, None when it is gone.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from irb6_hil.errors import SafetyTrip
+from irb6_hil.safety import reasons
+from irb6_hil.safety.context import FloatArray, MotionCommand, SafetyContext
+
+
+class Limit:
+    """Base of every limit: a name, the trip reasons it raises and its clamp mask bit (0: never)."""
+
+    __slots__ = ("clamp_bit", "name", "reasons")
+
+    def __init__(self, name: str, trip_reasons: tuple[str, ...], clamp_bit: int = 0) -> None:
+        self.name = name
+        self.reasons = trip_reasons
+        self.clamp_bit = clamp_bit
+
+    def __call__(self, ctx: SafetyContext) -> bool:
+        """Check one cycle; clamp ``ctx.command`` in place (return True) or raise SafetyTrip."""
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Forget the state kept across cycles (called when the supervisor starts)."""
+
+    def persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
+        """A message if the cause of ``reason`` is still present in ``ctx``; None when it is gone.
+
+        The default is None: the cause was transient (timing, a command) and a restart clears it.
+        """
+        return None
+
+
+def _first_non_finite(ctx: SafetyContext, include_command: bool) -> str | None:
+    """Name of the first field of ``ctx`` holding a NaN or an infinity, or None. Real-time."""
+    if include_command:
+        command = ctx.command
+        if not np.isfinite(command.cart_velocity).all():
+            return "command.cart_velocity"
+        if not np.isfinite(command.joint_velocity).all():
+            return "command.joint_velocity"
+        if not np.isfinite(command.motor_velocity).all():
+            return "command.motor_velocity"
+        if not np.isfinite(ctx.commanded_position).all():
+            return "commanded_position"
+    if not np.isfinite(ctx.measured_position).all():
+        return "measured_position"
+    if not np.isfinite(ctx.force).all():
+        return "force"
+    if not np.isfinite(ctx.joint_positions).all():
+        return "joint_positions"
+    if not math.isfinite(ctx.dt):
+        return "dt"
+    return None
+
+
+class NonFiniteLimit(Limit):
+    """Trip on a NaN or an infinity anywhere in the command or the measurements.
+
+    ``force_prev`` is not checked: the pipeline keeps it as a copy of an already checked ``force``.
+    """
+
+    __slots__ = ("_category",)
+
+    def __init__(self, category: int) -> None:
+        super().__init__("non_finite", (reasons.NON_FINITE,))
+        self._category = category
+
+    def __call__(self, ctx: SafetyContext) -> bool:
+        """Real-time."""
+        where = _first_non_finite(ctx, include_command=True)
+        if where is not None:
+            raise SafetyTrip(reasons.NON_FINITE, self._category, f"non-finite value in {where}")
+        return False
+
+    def persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
+        """The measurements must be finite again (the command is recomputed after a start)."""
+        where = _first_non_finite(ctx, include_command=False)
+        return None if where is None else f"{where} is still non-finite"
+
+
+class PeriodLimit(Limit):
+    """Trip when the measured period dt is not positive (a broken clock would break every rate)."""
+
+    __slots__ = ("_category",)
+
+    def __init__(self, category: int) -> None:
+        super().__init__("period", (reasons.INVALID_PERIOD,))
+        self._category = category
+
+    def __call__(self, ctx: SafetyContext) -> bool:
+        """Real-time."""
+        if not ctx.dt > 0.0:
+            raise SafetyTrip(reasons.INVALID_PERIOD, self._category, f"period dt = {ctx.dt} s")
+        return False
+
+
+class DriverFaultLimit(Limit):
+    """Trip when a driver reports a fault (a drive in fault, a lost heartbeat, an EMCY)."""
+
+    __slots__ = ("_category",)
+
+    def __init__(self, category: int) -> None:
+        super().__init__("driver_fault", (reasons.DRIVER_FAULT,))
+        self._category = category
+
+    def __call__(self, ctx: SafetyContext) -> bool:
+        """Real-time."""
+        if ctx.driver_fault:
+            raise SafetyTrip(reasons.DRIVER_FAULT, self._category, ctx.driver_reason or "no reason")
+        return False
+
+    def persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
+        """The driver must no longer report the fault."""
+        return (
+            f"driver still reports: {ctx.driver_reason or 'a fault'}" if ctx.driver_fault else None
+        )
+
+
+class SensorHealthLimit(Limit):
+    """Trip at once on a sensor error, and after ``stale_cycles`` cycles in a row without a fresh
+    sample (3 by default: a frozen sensor trips within 3 cycles)."""
+
+    __slots__ = ("_fault_category", "_stale_category", "_stale_count", "_stale_cycles")
+
+    def __init__(self, stale_cycles: int, fault_category: int, stale_category: int) -> None:
+        super().__init__("sensor_health", (reasons.SENSOR_FAULT, reasons.SENSOR_STALE))
+        self._stale_cycles = stale_cycles
+        self._fault_category = fault_category
+        self._stale_category = stale_category
+        self._stale_count = 0
+
+    def __call__(self, ctx: SafetyContext) -> bool:
+        """Real-time."""
+        if not ctx.sensor_ok:
+            raise SafetyTrip(
+                reasons.SENSOR_FAULT,
+                self._fault_category,
+                f"force sensor reports an error, status 0x{ctx.sensor_status:04x}",
+            )
+        self._stale_count = 0 if ctx.sensor_fresh else self._stale_count + 1
+        if self._stale_count >= self._stale_cycles:
+            raise SafetyTrip(
+                reasons.SENSOR_STALE,
+                self._stale_category,
+                f"no fresh force sample for {self._stale_count} cycles",
+            )
+        return False
+
+    def reset(self) -> None:
+        """Forget the stale count."""
+        self._stale_count = 0
+
+    def persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
+        """The sensor must be error-free (fault) or deliver fresh samples again (stale)."""
+        if reason == reasons.SENSOR_FAULT and not ctx.sensor_ok:
+            return f"sensor still reports status 0x{ctx.sensor_status:04x}"
+        if reason == reasons.SENSOR_STALE and not ctx.sensor_fresh:
+            return "the force sample is still not fresh"
+        return None
+
+
+class ForceCeilingLimit(Limit):
+    """Trip in the same cycle when |F| exceeds the ceiling on any axis."""
+
+    __slots__ = ("_category", "_ceiling")
+
+    def __init__(self, ceiling_n: FloatArray, category: int) -> None:
+        super().__init__("force_ceiling", (reasons.FORCE_CEILING,))
+        self._ceiling = np.array(ceiling_n, dtype=float)
+        self._category = category
+
+    def _excess(self, force: FloatArray) -> str | None:
+        over = np.abs(force) > self._ceiling
+        if not over.any():
+            return None
+        axis = int(np.argmax(over))
+        return f"F{'xyz'[axis]} = {force[axis]:.1f} N exceeds {self._ceiling[axis]:.1f} N"
+
+    def __call__(self, ctx: SafetyContext) -> bool:
+        """Real-time."""
+        message = self._excess(ctx.force)
+        if message is not None:
+            raise SafetyTrip(reasons.FORCE_CEILING, self._category, message)
+        return False
+
+    def persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
+        """The force must be below the ceiling again."""
+        message = self._excess(ctx.force)
+        return None if message is None else f"still {message}"
+
+
+class ForceRateLimit(Limit):
+    """Trip when |F - F_prev| / dt exceeds the rate limit on any axis.
+
+    The first cycle after a reset is not checked: ``force_prev`` may predate the stop.
+    """
+
+    __slots__ = ("_category", "_primed", "_rate")
+
+    def __init__(self, rate_n_per_s: float, category: int) -> None:
+        super().__init__("force_rate", (reasons.FORCE_RATE,))
+        self._rate = rate_n_per_s
+        self._category = category
+        self._primed = False
+
+    def __call__(self, ctx: SafetyContext) -> bool:
+        """Real-time."""
+        if not self._primed:
+            self._primed = True
+            return False
+        step = float(np.max(np.abs(ctx.force - ctx.force_prev)))
+        if step > self._rate * ctx.dt:
+            raise SafetyTrip(
+                reasons.FORCE_RATE,
+                self._category,
+                f"force changed {step:.1f} N in {ctx.dt * 1e3:.2f} ms"
+                f" ({step / ctx.dt:.0f} N/s > {self._rate:.0f} N/s)",
+            )
+        return False
+
+    def reset(self) -> None:
+        """Skip the check on the next cycle."""
+        self._primed = False
+
+
+class AdaptationBoundLimit(Limit):
+    """Trip when an adaptive parameter stays at its projection bound for too long in a force phase.
+
+    Outside a force phase the adaptation is frozen, so the timers are held at zero there.
+    """
+
+    __slots__ = ("_category", "_max_s", "_timers")
+
+    def __init__(self, max_s: float, category: int) -> None:
+        super().__init__("adaptation_bound", (reasons.ADAPTATION_BOUND,))
+        self._max_s = max_s
+        self._category = category
+        self._timers: FloatArray = np.zeros(0)
+
+    def __call__(self, ctx: SafetyContext) -> bool:
+        """Real-time (the timers are allocated on the first cycle only)."""
+        at_bound = ctx.adapt_at_bound
+        if self._timers.shape != at_bound.shape:
+            self._timers = np.zeros(at_bound.shape)
+        if not ctx.force_phase:
+            self._timers.fill(0.0)
+            return False
+        self._timers += ctx.dt
+        self._timers *= at_bound
+        longest = int(np.argmax(self._timers)) if self._timers.size else 0
+        if self._timers.size and self._timers[longest] >= self._max_s:
+            raise SafetyTrip(
+                reasons.ADAPTATION_BOUND,
+                self._category,
+                f"adaptive parameter {longest} at its bound for {self._timers[longest]:.2f} s",
+            )
+        return False
+
+    def reset(self) -> None:
+        """Zero the timers."""
+        self._timers.fill(0.0)
+
+
+class DeadlineLimit(Limit):
+    """One missed deadline: hold the last safe command; ``trip_count`` missed slots in a row: trip.
+
+    A cycle's misses are its skipped slots plus one if it started late (``overrun``). While misses
+    continue below the trip count, the command is replaced by the previous safe output: the velocity
+    does not change, which no other limit can object to, and the new command (computed from a late,
+    irregular sample) is not trusted. Holding rather than zeroing keeps the acceleration limit; the
+    drivers' command time-to-live still zeroes a drive that stops getting setpoints at all.
+    """
+
+    __slots__ = ("_category", "_missed", "_previous", "_trip_count")
+
+    def __init__(self, trip_count: int, category: int, previous: MotionCommand, clamp_bit: int):
+        super().__init__(reasons.CLAMP_DEADLINE_HOLD, (reasons.DEADLINE_MISS,), clamp_bit)
+        self._trip_count = trip_count
+        self._category = category
+        self._previous = previous
+        self._missed = 0
+
+    def __call__(self, ctx: SafetyContext) -> bool:
+        """Real-time."""
+        misses = ctx.skipped + (1 if ctx.overrun else 0)
+        if misses <= 0:
+            self._missed = 0
+            return False
+        self._missed += misses
+        if self._missed >= self._trip_count:
+            raise SafetyTrip(
+                reasons.DEADLINE_MISS,
+                self._category,
+                f"{self._missed} missed slots in a row (limit {self._trip_count})",
+            )
+        ctx.command.copy_from(self._previous)
+        return True
+
+    def reset(self) -> None:
+        """Forget the run of misses."""
+        self._missed = 0
