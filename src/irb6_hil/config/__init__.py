@@ -10,9 +10,22 @@ from irb6_hil.config.loader import apply_override, load_model, read_yaml, valida
 from irb6_hil.config.schema import Irb6Config
 
 
-def load_config(path: Path | str, overrides: Iterable[str] = ()) -> Irb6Config:
-    """Load and validate a configuration file, applying ``key.path=value`` overrides."""
-    return load_model(Irb6Config, Path(path), overrides)
+def load_config(
+    path: Path | str, overrides: Iterable[str] = (), check_stability: bool = True
+) -> Irb6Config:
+    """Load and validate a configuration file, applying ``key.path=value`` overrides.
+
+    With ``check_stability`` (the default) the eq (21) condition and the discrete closed-loop
+    stability over the configured environment-stiffness range are checked too; a failure raises
+    StabilityError (a ConfigError) naming the condition.
+    """
+    config = load_model(Irb6Config, Path(path), overrides)
+    if check_stability:
+        from irb6_hil.control.stability import analyse, require_stable
+
+        report = analyse(config.controller, config.plant, config.stability, config.runtime.rate_hz)
+        require_stable(report, str(path))
+    return config
 
 
 __all__ = [

@@ -28,6 +28,10 @@ class LowPass:
         self.value = np.zeros(channels)
         self._primed = False
 
+    def unprime(self) -> None:
+        """Start again from the next sample."""
+        self._primed = False
+
     def reset(self, value: FloatArray) -> None:
         """Start from ``value`` (no transient from zero)."""
         self.value[:] = value
@@ -52,6 +56,10 @@ class FilteredDerivative:
         self.alpha = lag_coefficient(cutoff_hz, dt_s)
         self.value = np.zeros(channels)
         self._previous = np.zeros(channels)
+        self._primed = False
+
+    def unprime(self) -> None:
+        """Start again from the next sample."""
         self._primed = False
 
     def reset(self, signal: FloatArray) -> None:

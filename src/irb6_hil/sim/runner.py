@@ -107,7 +107,7 @@ def run_experiment(config: Irb6Config) -> SimTrace:
         time_s = cycle * dt
         force_true = plant.true_force()
         force = plant.sensor.measure(force_true)
-        setpoint = task.update(time_s, controller.out.engaged)
+        setpoint = task.update(time_s, controller.out.engaged, controller.out.xc)
         out = controller.update(force, setpoint, dt)
         trace.time_s[cycle] = time_s
         trace.position_m[cycle] = plant.position

@@ -1,8 +1,10 @@
 """The contact task as a small phase machine producing the controller's setpoint each cycle.
 
 Phases: approach (descend along -z at the approach speed with force control armed on z) ->
-settle (at first contact; hold) -> slide (along +y, trapezoidal speed profile) -> retract (force
-control released, rise along +z) -> done. An approach that travels its maximum distance without
+settle (at first contact; hold) -> slide (along +y: speed ramp and cruise) -> brake (the speed
+ramp down at the end of the slide, still in force control) -> retract (force control released,
+rise along +z) -> done. Splitting brake from slide keeps "sliding" metrics to the constant-speed
+motion the paper's figures show. An approach that travels its maximum distance without
 contact ends in ``failed``.
 """
 
@@ -30,12 +32,13 @@ class Phase(enum.StrEnum):
     APPROACH = "approach"
     SETTLE = "settle"
     SLIDE = "slide"
+    BRAKE = "brake"
     RETRACT = "retract"
     DONE = "done"
     FAILED = "failed"
 
 
-FORCE_PHASES = frozenset({Phase.APPROACH, Phase.SETTLE, Phase.SLIDE})
+FORCE_PHASES = frozenset({Phase.APPROACH, Phase.SETTLE, Phase.SLIDE, Phase.BRAKE})
 
 
 def trapezoid_profile(
@@ -70,6 +73,14 @@ class TaskRunner:
         self.contact_time_s: float | None = None
         self._phase_start_s = 0.0
         self._anchor = np.zeros(3)  # where the current phase's path starts
+        self._slide_start_s = 0.0
+        ramp = min(config.slide_ramp_s, config.slide_distance_m / config.slide_speed_m_per_s)
+        # The slide profile starts its ramp down at this time after the slide began.
+        self._brake_at_s = config.slide_distance_m / config.slide_speed_m_per_s
+        if config.slide_ramp_s > 0.0:
+            self._brake_at_s = ramp + (config.slide_distance_m - config.slide_speed_m_per_s * ramp) / (
+                config.slide_speed_m_per_s
+            )
 
     def start(self, time_s: float, position_m: FloatArray | None = None) -> None:
         """Begin the approach from ``position_m`` (the configured start position by default)."""
@@ -93,8 +104,12 @@ class TaskRunner:
         self.phase = phase
         self._phase_start_s = time_s
 
-    def update(self, time_s: float, engaged: BoolArray) -> ControlSetpoint:
-        """Advance the phase machine by one cycle given which axes are in force contact."""
+    def update(self, time_s: float, engaged: BoolArray, commanded: FloatArray) -> ControlSetpoint:
+        """Advance the phase machine by one cycle.
+
+        ``engaged`` says which axes are in force contact; ``commanded`` is the controller's last
+        xC, where the retract starts from.
+        """
         cfg = self.config
         sp = self.setpoint
         elapsed = time_s - self._phase_start_s
@@ -117,19 +132,28 @@ class TaskRunner:
             if elapsed >= cfg.settle_s:
                 self._anchor[:] = sp.path_position
                 self._enter(Phase.SLIDE, time_s)
-        elif self.phase is Phase.SLIDE:
+        elif self.phase in (Phase.SLIDE, Phase.BRAKE):
+            if self.phase is Phase.SLIDE:
+                elapsed = time_s - self._phase_start_s
+            else:
+                elapsed = time_s - self._slide_start_s
             distance, speed = trapezoid_profile(
                 elapsed, cfg.slide_distance_m, cfg.slide_speed_m_per_s, cfg.slide_ramp_s
             )
             sp.path_position[Y] = self._anchor[Y] + distance
             sp.path_velocity[Y] = speed
+            if self.phase is Phase.SLIDE and elapsed >= self._brake_at_s:
+                self._slide_start_s = self._phase_start_s
+                self._enter(Phase.BRAKE, time_s)
             if distance >= cfg.slide_distance_m:
                 sp.path_velocity[:] = 0.0
                 sp.force_axes[:] = False
                 sp.force_setpoint[:] = 0.0
-                # Rise from the path frozen at contact: the controller's filter state is relative
-                # to that path, so releasing force control leaves xC continuous.
+                # Rise from where the tool is commanded now; the controller re-bases its filter
+                # on this path when force control ends, so xC stays continuous.
                 self._anchor[:] = sp.path_position
+                self._anchor[Z] = commanded[Z]
+                sp.path_position[Z] = commanded[Z]
                 self._enter(Phase.RETRACT, time_s)
         elif self.phase is Phase.RETRACT:
             distance, speed = trapezoid_profile(

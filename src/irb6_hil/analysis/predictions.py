@@ -1,0 +1,31 @@
+"""Closed-form predictions the experiments are checked against (derivations in docs/)."""
+
+from __future__ import annotations
+
+import math
+
+from irb6_hil.config.schema import Irb6Config
+from irb6_hil.control.gains import resolve_gains
+
+AXIS_Z = 2
+
+
+def ramp_speed_m_per_s(config: Irb6Config) -> float:
+    """How fast the surface rises under the tool while sliding at the configured speed."""
+    env = config.plant.environment
+    if env.surface != "incline":
+        return 0.0
+    return config.task.slide_speed_m_per_s * math.tan(math.radians(env.incline_deg))
+
+
+def predicted_ramp_error_n(config: Irb6Config) -> float:
+    """Steady force error of the linearised loop while the surface rises as a ramp.
+
+    docs/type1-ramp-error.md: in steady state f must rise as fast as the surface, and
+    f' = a1 q = a1 wp e, so e = r / (a1 wp). The derived sign of the f law is assumed.
+    """
+    gains = resolve_gains(config.controller)
+    a1 = float(gains.a1[AXIS_Z])
+    if a1 <= 0.0 or gains.wp <= 0.0:
+        return math.inf
+    return ramp_speed_m_per_s(config) / (a1 * gains.wp)

@@ -1,0 +1,57 @@
+"""`irb6-hil check-config FILE`: validate a configuration and print its stability margins."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``check-config`` subcommand."""
+    parser = subparsers.add_parser(
+        "check-config",
+        help="validate a config, print it resolved with its stability margins",
+        description="Validate a configuration file, print the resolved configuration, check "
+        "eq (21) and the closed-loop stability over the configured environment stiffness range. "
+        "Exits 1 when the configuration is invalid or unstable.",
+    )
+    parser.add_argument("file", type=Path, help="configuration YAML file")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override one value (repeatable)",
+    )
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``irb6-hil check-config``."""
+    import yaml
+
+    from irb6_hil.config import load_config
+    from irb6_hil.control.stability import analyse
+    from irb6_hil.errors import ConfigError
+
+    try:
+        config = load_config(args.file, args.overrides, check_stability=False)
+    except ConfigError as err:
+        print(f"invalid configuration:\n{err}", file=sys.stderr)
+        return 1
+    print("# resolved configuration")
+    print(yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False).rstrip())
+    report = analyse(config.controller, config.plant, config.stability, config.runtime.rate_hz)
+    print("\n# stability")
+    print(report.format())
+    if not report.eq21_ok:
+        print(f"{args.file}: FAILED: eq (21) 0 <= wp < 2 zeta omega", file=sys.stderr)
+        return 1
+    if not report.stable:
+        print(f"{args.file}: FAILED: closed loop unstable", file=sys.stderr)
+        return 1
+    print(f"{args.file}: ok")
+    return 0

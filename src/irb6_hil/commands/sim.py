@@ -1,0 +1,67 @@
+"""`irb6-hil sim`: run the paper experiment in simulation as fast as the CPU allows."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``sim`` subcommand."""
+    parser = subparsers.add_parser(
+        "sim",
+        help="run the configured task in simulation and print the metrics",
+        description="Run the configured task on the simulator (no real time) and print the "
+        "paper's metrics: impact peak, settling, sliding force error, friction.",
+    )
+    parser.add_argument("--config", required=True, type=Path, help="configuration YAML file")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override one config value for this run (repeatable), validated like the file",
+    )
+    parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    parser.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the paper's figure")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``irb6-hil sim``."""
+    from irb6_hil.analysis.metrics import format_table
+    from irb6_hil.analysis.predictions import predicted_ramp_error_n, ramp_speed_m_per_s
+    from irb6_hil.config import load_config
+    from irb6_hil.sim.runner import experiment_metrics, run_experiment
+
+    config = load_config(args.config, args.overrides)
+    trace = run_experiment(config)
+    metrics = experiment_metrics(config, trace)
+    result: dict[str, Any] = dict(metrics.as_dict())
+    if ramp_speed_m_per_s(config) > 0.0:
+        result["predicted_ramp_error_n"] = predicted_ramp_error_n(config)
+    if args.plot is not None:
+        from irb6_hil.analysis.paper_figure import draw_paper_figure
+
+        draw_paper_figure(
+            trace.time_s,
+            trace.position_m,
+            trace.force_n,
+            args.plot,
+            title=f"{args.config.name}: positions (left) and forces (right)",
+            commanded_m=trace.xc_m,
+        )
+    if args.json:
+        print(json.dumps(result, sort_keys=True))
+    else:
+        print(format_table(metrics, title=f"{args.config}: simulated run"))
+        if "predicted_ramp_error_n" in result:
+            label = "predicted ramp error (linearised loop)"
+            print(f"  {label:<42} {result['predicted_ramp_error_n']:>10.3f} N")
+        if args.plot is not None:
+            print(f"figure written to {args.plot}", file=sys.stderr)
+    return 0
