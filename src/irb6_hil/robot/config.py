@@ -76,6 +76,10 @@ class JointLimitsConfig(Section):
         le=100.0,
         description="[E] joint speed towards a limit <= gain x distance",
     )
+    # The tool-down pose lies exactly on axis 4's -90 deg limit: with no tolerance, rounding (or the
+    # damped inverse near a singularity) would put a tiny outward speed on axis 4 and the limiter
+    # would stop the whole arm. The limiter stops an axis this far past its range instead.
+    position_tolerance_deg: float = Field(default=0.5, ge=0.0, le=5.0, description="[E]")
 
     @model_validator(mode="after")
     def _ordered(self) -> JointLimitsConfig:

@@ -233,18 +233,29 @@ class Kinematics:
         self,
         task: FloatArray,
         q0: FloatArray,
+        *,
         tol: float = 1e-13,
         max_iter: int = 60,
         max_step_rad: float = 0.3,
+        seed_azimuth: bool = True,
+        bounds: tuple[FloatArray, FloatArray] | None = None,
     ) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
         """Numeric inverse: Newton iterations with the damped inverse, vectorised over poses.
 
         Returns ``(q, converged)``; a pose has converged when every task error is below ``tol``
-        (m, rad).
-        Each step is scaled so that no joint moves more than ``max_step_rad``.
+        (m, rad). Each step is scaled so that no joint moves more than ``max_step_rad``. With
+        ``seed_azimuth`` the start's q1 is the target's azimuth (and q5 follows the target roll):
+        from the far side of axis 1, Newton otherwise heads for the reach-behind branch (seen for
+        35 of 10,000 random targets, all with |q1| > 169 deg, started from the reference pose).
+        ``bounds = (low, high)`` clips every iterate into the joint ranges: inside the IRb 6 ranges
+        the solution is unique, while unbounded iterations near the folded corner can end on the
+        other elbow branch (12 of those 10,000, exact in position but outside the ranges).
         """
         task = np.asarray(task, dtype=float)
         q = np.broadcast_to(np.asarray(q0, dtype=float), task.shape).copy()
+        if seed_azimuth:
+            q[..., 0] = np.arctan2(task[..., 1], task[..., 0])
+            q[..., 4] = task[..., 4] + q[..., 0]
         converged = np.zeros(task.shape[:-1], dtype=bool)
         for _ in range(max_iter):
             err = task - self.task_coordinates(q)
@@ -255,6 +266,8 @@ class Kinematics:
             biggest = np.max(np.abs(step), axis=-1, keepdims=True)
             step *= np.minimum(1.0, max_step_rad / np.maximum(biggest, 1e-300))
             q += np.where(converged[..., None], 0.0, step)
+            if bounds is not None:
+                np.clip(q, bounds[0], bounds[1], out=q)
         return q, converged
 
     # ---- per cycle ----------------------------------------------------------------------------

@@ -4,7 +4,8 @@ A commanded joint velocity vector is scaled as a whole (its direction kept, so t
 path, only slower) by the smallest factor any limit demands:
 
 - joint position: towards a limit an axis may move at most ``approach_gain x distance`` (an
-  exponential approach that stops at the limit; at or past it, motion further out is scaled to 0);
+  exponential approach that stops at the limit plus ``position_tolerance``; there, motion further
+  out is scaled to 0);
 - joint velocity: ``|qdot_i| <= velocity_max_i``;
 - motor velocity: ``|(dm/dq qdot)_i| <= motor velocity_max_i``.
 
@@ -14,6 +15,7 @@ safety pipeline still checks every command before a driver sees it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Final
 
@@ -48,8 +50,9 @@ class JointLimits:
         self.velocity_max = np.array(joints.velocity_max_rad_s, dtype=float)
         self.motor_velocity_max = np.array(motors.velocity_max_rad_s, dtype=float)
         self.approach_gain = joints.approach_gain_per_s
-        self._qmin = tuple(float(v) for v in self.position_min)
-        self._qmax = tuple(float(v) for v in self.position_max)
+        self.tolerance = math.radians(joints.position_tolerance_deg)
+        self._qmin = tuple(float(v) - self.tolerance for v in self.position_min)
+        self._qmax = tuple(float(v) + self.tolerance for v in self.position_max)
         self._vmax = tuple(float(v) for v in self.velocity_max)
         self._mmax = tuple(float(v) for v in self.motor_velocity_max)
 
