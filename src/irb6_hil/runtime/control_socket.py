@@ -11,6 +11,7 @@ dropped; none of it reaches the loop thread. There is no network listener.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import os
@@ -37,6 +38,7 @@ LOOP_COMMANDS = ("start", "stop", "reset", "tare")
 KNOWN_COMMANDS = ("status", *LOOP_COMMANDS)
 
 _log = structlog.get_logger("irb6_hil.runtime.control_socket")
+_LINGER_NS = 1_000_000_000
 _LISTEN = object()
 _WAKE = object()
 
@@ -84,6 +86,7 @@ class _Client:
     eof: bool = False
     closing: bool = False  # close once the outbox is written
     events: int = selectors.EVENT_READ  # what the selector watches now; 0 = not registered
+    linger_until_ns: int = 0  # closing: our side is shut, input is discarded until EOF or this
 
 
 class ControlSocketServer:
@@ -238,7 +241,7 @@ class ControlSocketServer:
     def _on_client_event(self, client: _Client, mask: int) -> None:
         if mask & selectors.EVENT_WRITE:
             self._flush(client)
-        if mask & selectors.EVENT_READ and not client.closing:
+        if mask & selectors.EVENT_READ:
             self._read(client)
         if client.sock.fileno() >= 0:
             self._process_lines(client)
@@ -252,6 +255,14 @@ class ControlSocketServer:
             self._close(client)
             return
         client.last_activity_ns = time.monotonic_ns()
+        if client.closing:  # discard what is still coming so that close() sends no reset
+            if not data:
+                client.eof = True
+                if client.outbox:
+                    self._update_events(client)
+                else:
+                    self._close(client)
+            return
         if not data:
             client.eof = True
             self._update_events(client)
@@ -351,8 +362,10 @@ class ControlSocketServer:
                     self._reply(client, {"ok": False, "error": error}, client.pending_id)
                 if client.pending is None and client.sock.fileno() >= 0:
                     self._process_lines(client)
-            elif now - client.last_activity_ns > idle_ns and client.sock.fileno() >= 0:
-                self._close(client)
+            else:
+                lingered = client.linger_until_ns and now >= client.linger_until_ns
+                if lingered or now - client.last_activity_ns > idle_ns:
+                    self._close(client)
 
     def _reply(
         self, client: _Client, reply: dict[str, Any], request_id: Any = None, close: bool = False
@@ -379,14 +392,20 @@ class ControlSocketServer:
         if len(client.outbox) > 4 * self._cfg.max_request_bytes + (1 << 20):
             self._close(client)  # a client that never reads
             return
-        finished = client.closing or (client.eof and not client.inbox)
-        if not client.outbox and finished and client.pending is None:
-            self._close(client)
-            return
+        if not client.outbox and client.pending is None:
+            if client.closing and not client.eof and not client.linger_until_ns:
+                # half-close and drain: closing with unread input would reset the connection
+                # and the peer could lose the error reply
+                with contextlib.suppress(OSError):
+                    client.sock.shutdown(socket.SHUT_WR)
+                client.linger_until_ns = time.monotonic_ns() + _LINGER_NS
+            elif client.closing or (client.eof and not client.inbox):
+                self._close(client)
+                return
         self._update_events(client)
 
     def _update_events(self, client: _Client) -> None:
-        events = 0 if client.eof or client.closing else selectors.EVENT_READ
+        events = 0 if client.eof else selectors.EVENT_READ
         events |= selectors.EVENT_WRITE if client.outbox else 0
         if events == client.events:
             return
