@@ -129,14 +129,20 @@ def test_encoder_counts_quantise_and_map_back(
 def test_per_cycle_paths_match_vectorised(
     motor_map: MotorMap, limits: JointLimits, rng: np.random.Generator
 ) -> None:
-    """counts_to_joints_into and jacobian_into equal the vectorised functions."""
+    """The per-cycle *_into methods equal the vectorised functions."""
     out, jac = np.zeros(5), motor_map.new_jacobian_buffer()
     for q in limits.sample(rng, 200):
-        counts = motor_map.motors_to_counts(motor_map.joints_to_motors(q))
+        m = motor_map.joints_to_motors(q)
+        counts = motor_map.motors_to_counts(m)
         motor_map.counts_to_joints_into(counts, out)
         np.testing.assert_allclose(out, motor_map.counts_to_joints(counts), atol=1e-13)
+        motor_map.motors_to_joints_into(m, out)
+        np.testing.assert_allclose(out, q, atol=1e-12)
         motor_map.jacobian_into(q, jac)
         np.testing.assert_allclose(jac, motor_map.jacobian(q), rtol=1e-13)
+        mdot = rng.normal(size=5) * 50.0
+        motor_map.motor_to_joint_velocity_into(q, mdot, out)
+        np.testing.assert_allclose(out, motor_map.motor_to_joint_velocity(q, mdot), atol=1e-13)
 
 
 def test_joint_speed_limits_fit_the_motors(motor_map: MotorMap, limits: JointLimits) -> None:

@@ -163,7 +163,29 @@ class MotorMap:
     def counts_to_joints_into(self, counts: IntArray, out: FloatArray) -> None:
         """Per cycle, real-time: joint angles for encoder counts into ``out`` (5,)."""
         k = self.rad_per_count
-        w = [c * k / g for c, g in zip(counts.tolist(), self._gear_t, strict=True)]
+        self._joints_into([c * k for c in counts.tolist()], out)
+
+    def motors_to_joints_into(self, m: FloatArray, out: FloatArray) -> None:
+        """Per cycle, real-time: joint angles for motor angles (rad) into ``out`` (5,)."""
+        self._joints_into(m.tolist(), out)
+
+    def motor_to_joint_velocity_into(
+        self, q: FloatArray, mdot: FloatArray, out: FloatArray
+    ) -> None:
+        """Per cycle, real-time: joint velocities for motor velocities at ``q`` into ``out``."""
+        g = self._gear_t
+        m1, m2, m3, m4, m5 = mdot.tolist()
+        (c44, c45), (c54, c55) = self._coupling_t
+        out[0] = m1 / g[0]
+        w4, w5 = m4 / g[3], m5 / g[4]
+        out[3] = c44 * w4 + c45 * w5
+        out[4] = c54 * w4 + c55 * w5
+        for screw, axis, rate in zip(self.screws, SCREW_AXES, (m2, m3), strict=True):
+            ds_dphi = screw.length_scalar(float(q[axis]))[1]
+            out[axis] = rate / (g[axis] * screw.turns_per_m * ds_dphi)
+
+    def _joints_into(self, motor_rad: list[float], out: FloatArray) -> None:
+        w = [m / g for m, g in zip(motor_rad, self._gear_t, strict=True)]
         (c44, c45), (c54, c55) = self._coupling_t
         ref = self._reference_t
         out[0] = w[0] + ref[0]
