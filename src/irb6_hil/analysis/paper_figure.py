@@ -17,6 +17,7 @@ def draw_paper_figure(
     position_m: FloatArray,
     force_n: FloatArray,
     path: Path,
+    *,
     title: str = "",
     commanded_m: FloatArray | None = None,
 ) -> Path:

@@ -1,4 +1,4 @@
-"""YAML -> validated, frozen configuration objects, with errors that name the key path and the file."""
+"""YAML -> validated, frozen configuration objects; errors name the key path and the file."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def read_yaml(path: Path) -> dict[str, Any]:
     except OSError as err:
         raise ConfigError(f"{path}: cannot read config file: {err.strerror}") from err
     try:
-        data = yaml.load(text, Loader=_ConfigYamlLoader)  # noqa: S506 - a SafeLoader
+        data = yaml.load(text, Loader=_ConfigYamlLoader)
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: not valid YAML: {err}") from err
     if data is None:
@@ -60,7 +60,7 @@ def apply_override(data: dict[str, Any], assignment: str, source: str = "--set")
     if not sep or not key_path.strip():
         raise ConfigError(f"{source} {assignment!r}: expected key.path=value")
     try:
-        value = yaml.load(raw_value, Loader=_ConfigYamlLoader)  # noqa: S506 - a SafeLoader
+        value = yaml.load(raw_value, Loader=_ConfigYamlLoader)
     except yaml.YAMLError as err:
         raise ConfigError(f"{source} {assignment!r}: value is not valid YAML: {err}") from err
     keys = key_path.strip().split(".")

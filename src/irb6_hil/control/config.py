@@ -85,10 +85,12 @@ class AdaptationConfig(Section):
     """Which form of the adaptation laws runs, with its gains and bounds."""
 
     law: Literal["paper", "appendix"] = "paper"
-    # "derived" is df/dt = +a1 q (docs/f-law-sign.md); "printed" is the paper's (12)/(23) as printed,
-    # kept only so a test can show it failing. Never use "printed" on a robot.
+    # "derived" is df/dt = +a1 q (docs/f-law-sign.md); "printed" is (12)/(23) as the paper prints
+    # them, kept only so a test can show it failing. Never use "printed" on a robot.
     f_sign: Literal["derived", "printed"] = "derived"
-    wp_per_s: float = Field(ge=0.0, description="weighting factor wp of q = wp (e - em) + (e' - em')")
+    wp_per_s: float = Field(
+        ge=0.0, description="weighting factor wp of q = wp (e - em) + (e' - em')"
+    )
     paper: PaperGains | None = None
     appendix: AppendixGains | None = None
     bounds: BoundsConfig = BoundsConfig()
@@ -107,7 +109,9 @@ class ContactConfig(Section):
 
     on_threshold_n: float = Field(default=5.0, gt=0.0, description="|F| above this: contact")
     off_threshold_n: float = Field(default=2.0, gt=0.0, description="|F| below this: no contact")
-    off_cycles: int = Field(default=3, ge=1, description="cycles below off_threshold to leave contact")
+    off_cycles: int = Field(
+        default=3, ge=1, description="cycles below off_threshold to leave contact"
+    )
 
     @model_validator(mode="after")
     def _hysteresis(self) -> ContactConfig:

@@ -19,14 +19,13 @@ to whatever force acts (eq 3 with E = -F).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
-from irb6_hil.control.adaptation import F, KD, KP, Adaptation
+from irb6_hil.control.adaptation import KD, KP, Adaptation, F
 from irb6_hil.control.config import ControllerConfig
 from irb6_hil.control.contact import ContactDetector
 from irb6_hil.control.gains import AdaptiveGains, resolve_gains

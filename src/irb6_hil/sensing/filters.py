@@ -1,4 +1,4 @@
-"""Small vectorised filters for the force pipeline: a first-order low-pass and a filtered derivative.
+"""Small vectorised filters for the force pipeline: a first-order low-pass, a filtered derivative.
 
 Both are discretised exactly for a first-order lag at the loop period (alpha = 1 - exp(-2 pi fc T)),
 which stays stable at any cut-off, unlike forward Euler.

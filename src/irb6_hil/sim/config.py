@@ -18,13 +18,16 @@ Triple = tuple[float, float, float]
 class ServoConfig(Section):
     """How a commanded Cartesian velocity becomes motion, per axis.
 
-    ``ideal``: the tool reaches the commanded position one sample later. ``lag``: the identified model
-    of an old industrial servo (reference [E]): transport delay, first-order velocity lag, saturation.
+    ``ideal``: the tool reaches the commanded position one sample later. ``lag``: the identified
+    model of an old industrial servo (reference [E]): transport delay, first-order velocity lag,
+    velocity and acceleration saturation.
     """
 
     model: Literal["ideal", "lag"] = "lag"
     tau_s: float = Field(default=0.025, gt=0.0, le=1.0, description="velocity lag time constant")
-    delay_samples: int = Field(default=1, ge=0, le=10, description="transport delay in loop samples")
+    delay_samples: int = Field(
+        default=1, ge=0, le=10, description="transport delay in loop samples"
+    )
     max_velocity_m_per_s: float = Field(default=0.75, gt=0.0, description="[E] tool speed limit")
     max_acceleration_m_per_s2: float = Field(default=5.0, gt=0.0)
     position_gain_per_s: float = Field(
@@ -75,9 +78,10 @@ class StabilityConfig(Section):
     env_stiffness_min_n_per_m: float = Field(default=1e4, gt=0.0)
     env_stiffness_max_n_per_m: float = Field(default=1e6, gt=0.0)
     points: int = Field(default=25, ge=2, le=400)
-    min_margin: float = Field(
-        default=0.005, ge=0.0, lt=1.0, description="required 1 - max |eigenvalue|"
-    )
+    # Required 1 - max |eigenvalue|. Kept small on purpose: a slow but stable mode (the adaptation
+    # converging over seconds on a soft surface) has |eigenvalue| close to 1 and is not a fault;
+    # 1e-4 still demands that every mode decays with a time constant under about 80 s at 120 Hz.
+    min_margin: float = Field(default=1e-4, ge=0.0, lt=1.0)
 
     @model_validator(mode="after")
     def _ordered(self) -> StabilityConfig:

@@ -12,7 +12,7 @@ Triple = tuple[float, float, float]
 class TaskConfig(Section):
     """Approach along -z until contact, settle, slide along +y, retract.
 
-    Positions are the tool position in the base frame. The force setpoint is applied on z only; x and
+    Positions are the tool position in the base frame. The force setpoint acts on z only; x and
     y stay in compliant motion (the impedance follows the path and yields to forces).
     """
 
@@ -25,6 +25,8 @@ class TaskConfig(Section):
     settle_s: float = Field(default=2.5, ge=0.0, le=60.0)
     slide_speed_m_per_s: float = Field(default=0.100, gt=0.0, le=0.25)
     slide_distance_m: float = Field(default=0.3, gt=0.0, le=2.0)
-    slide_ramp_s: float = Field(default=0.2, ge=0.0, le=5.0, description="speed ramp at slide start")
+    slide_ramp_s: float = Field(
+        default=0.2, ge=0.0, le=5.0, description="speed ramp at slide start"
+    )
     retract_speed_m_per_s: float = Field(default=0.020, gt=0.0, le=0.25)
     retract_distance_m: float = Field(default=0.02, gt=0.0, le=0.5)

@@ -64,7 +64,7 @@ def trapezoid_profile(
 
 
 class TaskRunner:
-    """Turns elapsed time and the controller's contact state into setpoints. Per-cycle ``update``."""
+    """Turns elapsed time and the contact state into setpoints; ``update`` runs every cycle."""
 
     def __init__(self, config: TaskConfig) -> None:
         self.config = config
@@ -78,9 +78,9 @@ class TaskRunner:
         # The slide profile starts its ramp down at this time after the slide began.
         self._brake_at_s = config.slide_distance_m / config.slide_speed_m_per_s
         if config.slide_ramp_s > 0.0:
-            self._brake_at_s = ramp + (config.slide_distance_m - config.slide_speed_m_per_s * ramp) / (
-                config.slide_speed_m_per_s
-            )
+            self._brake_at_s = ramp + (
+                config.slide_distance_m - config.slide_speed_m_per_s * ramp
+            ) / (config.slide_speed_m_per_s)
 
     def start(self, time_s: float, position_m: FloatArray | None = None) -> None:
         """Begin the approach from ``position_m`` (the configured start position by default)."""
