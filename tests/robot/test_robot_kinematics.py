@@ -175,8 +175,9 @@ def test_damped_inverse_is_exact_away_from_singularities(
     expected = np.linalg.solve(jac, v[..., None])[..., 0]
     np.testing.assert_allclose(kin.inverse_solver.solve(jac, v, w), expected, atol=1e-9)
     out = np.zeros(5)
-    assert kin.inverse_solver.solve_into(jac[0], v[0], float(w[0]), out) == 0.0
-    np.testing.assert_allclose(out, expected[0], atol=1e-12)
+    for k in range(len(q)):  # the per-cycle path solves with the IRb 6 structure (Cramer's rule)
+        assert kin.inverse_solver.solve_into(jac[k], v[k], float(w[k]), out) == 0.0
+        np.testing.assert_allclose(out, expected[k], rtol=1e-10, atol=1e-12)
 
 
 def test_damped_inverse_stays_bounded_at_a_singularity(kin: Kinematics) -> None:

@@ -55,14 +55,33 @@ def dh_matrix(theta: FloatArray, d: float, a: float, alpha: float) -> FloatArray
     return out
 
 
+def solve_task_structure_into(jac: FloatArray, v: FloatArray, out: FloatArray) -> None:
+    """``out = J^-1 v`` for a task Jacobian with the IRb 6 structure, in scalar arithmetic.
+
+    Rows 3 (pitch) and 4 (roll) of J are ``e4`` and ``e5 - e1`` and column 4 is zero in rows 0-2,
+    so ``qdot4 = v3``, ``J[0:3, 0:3] qdot[0:3] = v[0:3] - J[0:3, 3] v3`` (Cramer's rule) and
+    ``qdot5 = v4 + qdot1``. About five times faster than ``np.linalg.solve`` on a (5, 5).
+    """
+    (a, b, c, d, _), (e, f, g, h, _), (i, j, k, m, _) = jac.tolist()[:3]
+    v0, v1, v2, v3, v4 = v.tolist()
+    r0, r1, r2 = v0 - d * v3, v1 - h * v3, v2 - m * v3
+    det = a * (f * k - g * j) - b * (e * k - g * i) + c * (e * j - f * i)
+    x0 = (r0 * (f * k - g * j) - b * (r1 * k - g * r2) + c * (r1 * j - f * r2)) / det
+    x1 = (a * (r1 * k - g * r2) - r0 * (e * k - g * i) + c * (e * r2 - r1 * i)) / det
+    x2 = (a * (f * r2 - r1 * j) - b * (e * r2 - r1 * i) + r0 * (e * j - f * i)) / det
+    out[0], out[1], out[2], out[3], out[4] = x0, x1, x2, v3, v4 + x0
+
+
 class DampedInverse:
     """Damped least-squares inverse whose damping rises as manipulability falls below a threshold.
 
     ``lambda^2 = max_damping^2 (1 - w / w0)^2`` for ``w < w0``, else 0 (Nakamura's schedule), and
-    ``qdot = J^T (J J^T + lambda^2 I)^-1 v``; with no damping this is ``J^-1 v``.
+    ``qdot = J^T (J J^T + lambda^2 I)^-1 v``; with no damping this is ``J^-1 v``. With
+    ``task_structure`` the undamped per-cycle solve uses :func:`solve_task_structure_into`.
     """
 
-    def __init__(self, config: InverseConfig) -> None:
+    def __init__(self, config: InverseConfig, task_structure: bool = False) -> None:
+        self.task_structure = task_structure
         self.threshold = config.manipulability_threshold
         self.max_damping = config.max_damping
         self._eye = np.eye(5)
@@ -88,7 +107,10 @@ class DampedInverse:
         """Per cycle, real-time: one (5, 5) solve into ``out``; returns the ``lambda^2`` used."""
         ratio = 1.0 - manipulability / self.threshold
         if ratio <= 0.0:
-            out[:] = np.linalg.solve(jac, v)
+            if self.task_structure:
+                solve_task_structure_into(jac, v, out)
+            else:
+                out[:] = np.linalg.solve(jac, v)
             return 0.0
         lam2 = (self.max_damping * min(ratio, 1.0)) ** 2
         a = self._a
@@ -114,7 +136,7 @@ class Kinematics:
         self.mount_rotation = np.array(
             [[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0], [0, 0, 1.0]]
         )
-        self.inverse_solver = DampedInverse(robot.inverse)
+        self.inverse_solver = DampedInverse(robot.inverse, task_structure=True)
 
     # ---- vectorised ---------------------------------------------------------------------------
 

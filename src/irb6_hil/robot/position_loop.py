@@ -83,15 +83,19 @@ class PositionLoop:
         non-finite input. Returns the loop's reused result object.
         """
         q = joint_position_rad
-        if not math.isfinite(float(q.sum() + position_cmd_m.sum() + velocity_cmd_m_per_s.sum())):
+        xc0, xc1, xc2 = position_cmd_m.tolist()
+        vc0, vc1, vc2 = velocity_cmd_m_per_s.tolist()
+        if not math.isfinite(sum(q.tolist()) + xc0 + xc1 + xc2 + vc0 + vc1 + vc2):
             raise ControlInputError("position loop: non-finite joint position or command")
         res, task, v, jac = self.result, self._task, self._v, self._jac
         w = self.kinematics.evaluate_into(q, task, jac)
         kx, ko = self.position_gain, self.orientation_gain
-        for i in range(3):
-            v[i] = velocity_cmd_m_per_s[i] + kx * (position_cmd_m[i] - task[i])
-        v[3] = ko * (self.hand_pitch_rad - task[3])
-        v[4] = ko * (self.roll_rad - task[4])
+        x0, x1, x2, pitch, roll = task.tolist()
+        v[0] = vc0 + kx * (xc0 - x0)
+        v[1] = vc1 + kx * (xc1 - x1)
+        v[2] = vc2 + kx * (xc2 - x2)
+        v[3] = ko * (self.hand_pitch_rad - pitch)
+        v[4] = ko * (self.roll_rad - roll)
         qdot, mdot = res.joint_velocity_rad_s, res.motor_velocity_rad_s
         res.damping_squared = self.kinematics.inverse_solver.solve_into(jac, v, w, qdot)
         self.motor_map.jacobian_into(q, self._motor_jac)
