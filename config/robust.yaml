@@ -47,7 +47,7 @@ plant:
     delay_samples: 1
   environment:
     surface: flat
-    height_m: 0.0
+    height_m: 0.70           # a table the IRb 6 reaches with the tool pointing down
     stiffness_n_per_m: 1.0e5 # [E] wooden table, lower end of 1e5..1e6
     damping_n_s_per_m: 100.0
     friction_mu: 0.3         # [S] dry wood, kinetic
@@ -62,7 +62,7 @@ stability:
   env_stiffness_max_n_per_m: 1.0e6
 
 task:
-  start_position_m: [0.67, 0.0, 0.02]
+  start_position_m: [0.75, -0.15, 0.72]   # 20 mm above the table; the slide ends at y = +0.15
   force_setpoint_n: -40.0
   approach_speed_m_per_s: 0.020
   settle_s: 8.0            # the softest surface needs about 7 s to settle

@@ -47,7 +47,11 @@ class CartesianPlant:
         return self.environment.force(self.position, self.velocity)
 
     def measure_force(self) -> FloatArray:
-        """One sample of the force sensor (lag, noise, quantisation)."""
+        """One sample of the force sensor (lag, noise, quantisation).
+
+        Call :meth:`true_force` first if you need it: both see the same state, and calling this
+        twice a cycle would advance the sensor model twice.
+        """
         return self.sensor.measure(self.true_force())
 
     def velocity_command(self, xc: FloatArray, xc_dot: FloatArray) -> FloatArray:

@@ -16,6 +16,7 @@ from irb6_hil.analysis.metrics import MetricsInput, PaperMetrics, compute_metric
 from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController
 from irb6_hil.sim.cartesian_plant import CartesianPlant
+from irb6_hil.sim.joint_chain import JointChainPlant
 from irb6_hil.task.runner import Phase, TaskRunner
 
 FloatArray = npt.NDArray[np.float64]
@@ -93,7 +94,11 @@ def run_experiment(config: Irb6Config) -> SimTrace:
     """Run the configured task on the Cartesian simulator and return every cycle's signals."""
     dt = 1.0 / config.runtime.rate_hz
     start = np.asarray(config.task.start_position_m, dtype=np.float64)
-    plant = CartesianPlant(config.plant, dt, start)
+    plant: CartesianPlant | JointChainPlant
+    if config.plant.chain == "joint":
+        plant = JointChainPlant(config.robot, config.plant, dt, start)
+    else:
+        plant = CartesianPlant(config.plant, dt, start)
     controller = AdaptiveImpedanceController(config.controller, dt)
     controller.reset(start)
     task = TaskRunner(config.task)
@@ -106,7 +111,7 @@ def run_experiment(config: Irb6Config) -> SimTrace:
     while cycle < end_cycle:
         time_s = cycle * dt
         force_true = plant.true_force()
-        force = plant.sensor.measure(force_true)
+        force = plant.measure_force()
         setpoint = task.update(time_s, controller.out.engaged, controller.out.xc)
         out = controller.update(force, setpoint, dt)
         trace.time_s[cycle] = time_s

@@ -16,7 +16,7 @@ class TaskConfig(Section):
     y stay in compliant motion (the impedance follows the path and yields to forces).
     """
 
-    start_position_m: Triple = (0.67, 0.0, 0.02)
+    start_position_m: Triple = (0.75, -0.15, 0.72)
     force_setpoint_n: float = Field(default=-40.0, lt=0.0, description="fR,z; pushing down is < 0")
     approach_speed_m_per_s: float = Field(default=0.020, gt=0.0, le=0.25)
     approach_max_distance_m: float = Field(
