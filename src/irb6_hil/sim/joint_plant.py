@@ -25,10 +25,8 @@ from irb6_hil.robot.config import RobotConfig
 from irb6_hil.robot.kinematics import Kinematics
 from irb6_hil.robot.limits import JointLimits
 from irb6_hil.robot.motors import MotorMap
-from irb6_hil.robot.position_loop import PositionLoop, PositionLoopResult
 from irb6_hil.sim.config import PlantConfig
 from irb6_hil.sim.environment import Environment
-from irb6_hil.sim.sensor_model import SensorModel
 from irb6_hil.sim.servo import LagServo
 
 FloatArray = npt.NDArray[np.float64]
@@ -169,110 +167,3 @@ class JointPlant:
         wrench = self.contact_wrench_base()
         rot_t = self._sensor_rotation.T
         return np.concatenate((rot_t @ wrench[:3], rot_t @ wrench[3:]))
-
-
-# Where the simulated robot's base stands in the task (world) frame. The paper configs already
-# give the task in the base frame (table at z = 0.70 m, slide from y = -0.15 to +0.15 at
-# x = 0.75 m, where |det J| stays near 0.23 m^2 and every joint is far from its range), so the
-# default is zero; a layout with the task elsewhere sets the base's position here.
-BASE_IN_WORLD_M = (0.0, 0.0, 0.0)
-
-
-class _ChainSensor:
-    """The force sensor seen through the chain.
-
-    The true force (base frame) is turned into the sensor frame with the true pose, measured there
-    by the sensor model (lag, noise, quantisation per sensor axis), and turned back into the base
-    frame with the pose the encoders give, as the force pipeline does on the robot.
-    """
-
-    def __init__(self, model: SensorModel, chain: JointChainPlant) -> None:
-        self.model = model
-        self._chain = chain
-        self._position = np.zeros(3)
-        self._rotation = np.zeros((3, 3))
-
-    def measure(self, true_force_n: FloatArray) -> FloatArray:
-        """One sample: the measured force in the base frame (N)."""
-        chain = self._chain
-        in_sensor = chain.joint.sensor_rotation.T @ true_force_n
-        measured = self.model.measure(in_sensor)
-        chain.kinematics.sensor_pose_into(chain.measured_joints, self._position, self._rotation)
-        result: FloatArray = self._rotation @ measured
-        return result
-
-
-class JointChainPlant:
-    """The Cartesian plant's interface over the full joint-space chain.
-
-    ``step(xc, xc_dot)`` runs what the robot PC runs: encoders -> joints -> forward kinematics ->
-    position loop (damped inverse Jacobian, motor map, limits) -> motor setpoints -> JointPlant.
-    Positions and commands are in the world (task) frame, ``world = base + base_in_world_m``
-    (a translation only, so forces and velocities are the same in both frames). The attributes the
-    Cartesian runner uses are all here: ``position``, ``velocity``, ``true_force()``, ``sensor``,
-    ``environment``, ``step``, ``time_s``.
-    """
-
-    def __init__(
-        self,
-        robot: RobotConfig,
-        plant: PlantConfig,
-        dt_s: float,
-        start_position_m: FloatArray,
-        base_in_world_m: FloatArray | tuple[float, float, float] = BASE_IN_WORLD_M,
-    ) -> None:
-        self.offset = np.array(base_in_world_m, dtype=np.float64)
-        env = plant.environment
-        # The same surface in base coordinates: z_b = (h - oz + oy tan a) + y_b tan a.
-        slope = math.tan(math.radians(env.incline_deg))
-        height = env.height_m - self.offset[2] + self.offset[1] * slope
-        base_env = env.model_copy(update={"height_m": float(height)})
-        base_plant = plant.model_copy(update={"environment": base_env})
-        start = np.asarray(start_position_m, dtype=np.float64) - self.offset
-        self.joint = JointPlant(robot, base_plant, dt_s, start)
-        self.environment = self.joint.environment  # offset_m shifts along z in both frames
-        self.kinematics = self.joint.kinematics
-        self.loop = PositionLoop(robot)
-        self.sensor = _ChainSensor(
-            SensorModel(plant.sensor, dt_s, np.random.default_rng(plant.seed)), self
-        )
-        self.measured_joints = np.zeros(5)
-        self._xc_base = np.zeros(3)
-        self.last: PositionLoopResult = self.loop.result
-        self._read_encoders()
-
-    def _read_encoders(self) -> None:
-        self.joint.motor_map.counts_to_joints_into(
-            self.joint.encoder_counts(), self.measured_joints
-        )
-
-    @property
-    def time_s(self) -> float:
-        """Simulated time (s)."""
-        return self.joint.time_s
-
-    @property
-    def position(self) -> FloatArray:
-        """True tool position (m), world frame."""
-        result: FloatArray = self.joint.tool_position_m + self.offset
-        return result
-
-    @property
-    def velocity(self) -> FloatArray:
-        """True tool velocity (m/s)."""
-        return self.joint.tool_velocity_m_per_s
-
-    def true_force(self) -> FloatArray:
-        """Force the tool exerts on the environment now (N), world = base axes."""
-        return self.joint.contact_force_base()
-
-    def measure_force(self) -> FloatArray:
-        """One sample of the force sensor through the chain."""
-        return self.sensor.measure(self.true_force())
-
-    def step(self, xc: FloatArray, xc_dot: FloatArray) -> None:
-        """One period of the robot PC and the robot: position loop on the encoders, then motion."""
-        np.subtract(xc, self.offset, out=self._xc_base)
-        self.last = self.loop.update(self.measured_joints, self._xc_base, xc_dot)
-        self.joint.step(self.last.motor_velocity_rad_s)
-        self._read_encoders()
