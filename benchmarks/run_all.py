@@ -1,7 +1,7 @@
 """`make bench`: run every benchmark module's main() in turn and print its results.
 
-Each benchmarks/bench_<area>.py exposes ``main(argv: list[str] | None = None) -> int`` and writes its
-own results file (benchmarks/results_<area>.md); benchmarks/README.md gathers the tables.
+Each benchmarks/bench_<area>.py exposes ``main(argv: list[str] | None = None) -> int`` and
+writes its own results file (benchmarks/results_<area>.md); benchmarks/README.md gathers them.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def main() -> int:
         module = importlib.import_module(f"benchmarks.{name}")
         try:
             code = module.main([])
-        except Exception as err:  # noqa: BLE001 - one broken benchmark must not hide the rest
+        except Exception as err:
             print(f"{name} failed: {err!r}")
             code = 1
         failures += int(code != 0)
