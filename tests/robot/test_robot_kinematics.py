@@ -111,10 +111,12 @@ def test_manipulability_is_the_determinant(
 def test_per_cycle_evaluation_matches_vectorised(
     kin: Kinematics, limits: JointLimits, rng: np.random.Generator
 ) -> None:
-    """evaluate_into and sensor_pose_into give what the vectorised functions give."""
+    """evaluate_into, tool_position_into and sensor_pose_into equal the vectorised functions."""
     task, jac = np.zeros(5), kin.new_jacobian_buffer()
     position, rotation = np.zeros(3), np.zeros((3, 3))
     for q in limits.sample(rng, 200):
+        kin.tool_position_into(q, position)
+        np.testing.assert_allclose(position, kin.tool_position(q), atol=1e-14)
         w = kin.evaluate_into(q, task, jac)
         np.testing.assert_allclose(task, kin.task_coordinates(q), atol=1e-14)
         np.testing.assert_allclose(jac, kin.jacobian(q), atol=1e-14)

@@ -320,6 +320,15 @@ class Kinematics:
         jac_out[2, 1], jac_out[2, 2], jac_out[2, 3] = a2 * c2, a3 * c3, d5 * c4
         return abs(rho * a2 * a3 * (s2 * c3 - c2 * s3))
 
+    def tool_position_into(self, q: FloatArray, out: FloatArray) -> None:
+        """Per cycle, real-time: the tool tip position (3,) into ``out`` (the estimate stage)."""
+        q1, p2, p3, p4, _ = q.tolist()
+        a2, a3, d5 = self.a2, self.a3, self.d5
+        rho = a2 * math.cos(p2) + a3 * math.cos(p3) + d5 * math.cos(p4)
+        out[0] = rho * math.cos(q1)
+        out[1] = rho * math.sin(q1)
+        out[2] = self.d1 + a2 * math.sin(p2) + a3 * math.sin(p3) + d5 * math.sin(p4)
+
     @staticmethod
     def new_jacobian_buffer() -> FloatArray:
         """A (5, 5) buffer for :meth:`evaluate_into` with the constant entries set."""
