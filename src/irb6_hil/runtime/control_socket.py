@@ -32,6 +32,7 @@ from irb6_hil.config.loader import read_yaml, validate
 from irb6_hil.errors import ConfigError, ControlSocketError
 from irb6_hil.runtime.commands import CommandQueue, PendingCommand
 from irb6_hil.runtime.config import RuntimeConfig
+from irb6_hil.runtime.realtime import set_thread_name
 from irb6_hil.task.config import TaskConfig
 
 LOOP_COMMANDS = ("start", "stop", "reset", "tare")
@@ -197,6 +198,7 @@ class ControlSocketServer:
     # -- serving -----------------------------------------------------------------------------
 
     def _serve(self) -> None:
+        set_thread_name("irb6-socket")
         while not self._stop.is_set():
             try:
                 events = self._selector.select(self._select_timeout())

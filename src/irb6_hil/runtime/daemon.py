@@ -30,7 +30,13 @@ from irb6_hil.runtime.commands import CommandQueue
 from irb6_hil.runtime.config import RuntimeConfig
 from irb6_hil.runtime.control_socket import ControlSocketServer
 from irb6_hil.runtime.cycle_api import ControlCycle, SlotInfo
-from irb6_hil.runtime.realtime import RealtimeReport, SlackCollector, apply_realtime, restore_gc
+from irb6_hil.runtime.realtime import (
+    RealtimeReport,
+    SlackCollector,
+    apply_realtime,
+    restore_gc,
+    set_thread_name,
+)
 from irb6_hil.runtime.scheduler import FixedRateScheduler
 from irb6_hil.runtime.sd_notify import SdNotifier
 
@@ -164,6 +170,7 @@ class Daemon:
     # -- the loop thread ---------------------------------------------------------------------
 
     def _loop_main(self) -> None:
+        set_thread_name("irb6-loop")
         cycle = self._cycle
         try:
             cycle.open()
@@ -200,6 +207,7 @@ class Daemon:
             "daemon.stopped",
             reason=self._result.reason,
             exit_code=self._result.exit_code,
+            state=self._result.final_snapshot.get("state"),
             cycles=self.scheduler.cycles,
             skipped_slots=self.scheduler.skipped_total,
         )

@@ -23,6 +23,7 @@ from irb6_hil.runtime.config import RealtimeConfig
 MCL_CURRENT = 1
 MCL_FUTURE = 2
 MCL_ONFAULT = 4
+PR_SET_NAME = 15
 
 _log = structlog.get_logger("irb6_hil.runtime.realtime")
 
@@ -107,6 +108,15 @@ def _lock_memory(config: RealtimeConfig, report: RealtimeReport) -> None:
         )
         return
     report.mlockall = True
+
+
+def set_thread_name(name: str) -> bool:
+    """Name the calling OS thread (``ps -L``, ``top -H``, ``chrt``); at most 15 bytes are kept."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return int(libc.prctl(PR_SET_NAME, name.encode()[:15], 0, 0, 0)) == 0
+    except (OSError, AttributeError):
+        return False
 
 
 def freeze_gc() -> None:
