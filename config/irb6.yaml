@@ -60,7 +60,7 @@ inverse:
   max_damping: 0.05                 # [E] lambda at w = 0
 
 position_loop:
-  position_gain_per_s: 10.0     # [E] Kx (the same value as plant.servo.position_gain_per_s)
+  position_gain_per_s: 10.0     # [E] Kx, used by the joint chain, the Cartesian simulator and the stability check
   orientation_gain_per_s: 10.0  # [E]
   hand_pitch_deg: -90.0         # task choice: tool pointing down, as in the paper
   roll_deg: 0.0                 # task choice: sensor axes along the base axes

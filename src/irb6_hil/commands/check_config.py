@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     import yaml
 
     from irb6_hil.config import load_config
-    from irb6_hil.control.stability import analyse
+    from irb6_hil.control.stability import analyse_config
     from irb6_hil.errors import ConfigError
 
     try:
@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         return 1
     print("# resolved configuration")
     print(yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False).rstrip())
-    report = analyse(config.controller, config.plant, config.stability, config.runtime.rate_hz)
+    report = analyse_config(config)
     print("\n# stability")
     print(report.format())
     if not report.eq21_ok:

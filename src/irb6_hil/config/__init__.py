@@ -21,10 +21,9 @@ def load_config(
     """
     config = load_model(Irb6Config, Path(path), overrides)
     if check_stability:
-        from irb6_hil.control.stability import analyse, require_stable
+        from irb6_hil.control.stability import analyse_config, require_stable
 
-        report = analyse(config.controller, config.plant, config.stability, config.runtime.rate_hz)
-        require_stable(report, str(path))
+        require_stable(analyse_config(config), str(path))
     return config
 
 

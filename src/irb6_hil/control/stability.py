@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.config import ControllerConfig
 from irb6_hil.control.discretise import impedance_matrices, zoh
 from irb6_hil.control.gains import resolve_gains
@@ -55,6 +56,7 @@ class LoopParameters:
     derivative_alpha: float
     sensor_alpha: float
     servo: ServoConfig
+    position_gain: float  # Kx of the world-coordinate position loop
     env_stiffness: float
     env_damping: float
 
@@ -84,7 +86,7 @@ def _step(z: FloatArray, p: LoopParameters, ad: FloatArray, bd: FloatArray) -> F
     if ideal:
         nxt[_X], nxt[_V] = d[0], z[_X]
         return nxt
-    command = d[1] + p.servo.position_gain_per_s * (d[0] - z[_X])
+    command = d[1] + p.position_gain * (d[0] - z[_X])
     delay = p.servo.delay_samples
     if delay:
         delayed = z[_BASE]
@@ -164,7 +166,11 @@ class StabilityReport:
 
 
 def analyse(
-    controller: ControllerConfig, plant: PlantConfig, stability: StabilityConfig, rate_hz: float
+    controller: ControllerConfig,
+    plant: PlantConfig,
+    stability: StabilityConfig,
+    rate_hz: float,
+    position_gain_per_s: float,
 ) -> StabilityReport:
     """Check eq (21) and the closed loop of the z axis over the configured kE range."""
     dt = 1.0 / rate_hz
@@ -199,6 +205,7 @@ def analyse(
                     ),
                     sensor_alpha=lag_coefficient(plant.sensor.lag_cutoff_hz, dt),
                     servo=plant.servo,
+                    position_gain=position_gain_per_s,
                     env_stiffness=float(stiffness),
                     env_damping=plant.environment.damping_n_s_per_m,
                 )
@@ -210,6 +217,17 @@ def analyse(
         env_stiffness=grid,
         worst_radius=worst,
         min_margin=stability.min_margin,
+    )
+
+
+def analyse_config(config: Irb6Config) -> StabilityReport:
+    """:func:`analyse` with everything taken from one resolved configuration."""
+    return analyse(
+        config.controller,
+        config.plant,
+        config.stability,
+        config.runtime.rate_hz,
+        config.robot.position_loop.position_gain_per_s,
     )
 
 

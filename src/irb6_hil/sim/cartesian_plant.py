@@ -20,14 +20,20 @@ FloatArray = npt.NDArray[np.float64]
 class CartesianPlant:
     """Tool position per Cartesian axis under ideal position control or the lag servo model."""
 
-    def __init__(self, config: PlantConfig, dt_s: float, start_position_m: FloatArray) -> None:
+    def __init__(
+        self,
+        config: PlantConfig,
+        dt_s: float,
+        start_position_m: FloatArray,
+        position_gain_per_s: float,
+    ) -> None:
         self.config = config
         self.dt_s = dt_s
         self.time_s = 0.0
         self.environment = Environment(config.environment)
         self.sensor = SensorModel(config.sensor, dt_s, np.random.default_rng(config.seed))
         self._ideal = config.servo.model == "ideal"
-        self._gain = config.servo.position_gain_per_s
+        self._gain = position_gain_per_s  # Kx, robot.position_loop: the same loop as the robot's
         start = np.asarray(start_position_m, dtype=np.float64)
         self._lag = LagServo(config.servo, dt_s, start)
         self._position_servo = IdealPositionServo(dt_s, start)

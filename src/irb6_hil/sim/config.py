@@ -30,9 +30,6 @@ class ServoConfig(Section):
     )
     max_velocity_m_per_s: float = Field(default=0.75, gt=0.0, description="[E] tool speed limit")
     max_acceleration_m_per_s2: float = Field(default=5.0, gt=0.0)
-    position_gain_per_s: float = Field(
-        default=10.0, ge=0.0, le=200.0, description="Kx of the world-coordinate position loop"
-    )
 
 
 class EnvironmentConfig(Section):

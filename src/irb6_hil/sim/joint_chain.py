@@ -33,6 +33,8 @@ class JointChainPlant:
         self.loop = PositionLoop(robot)
         self.sensor = SensorModel(config.sensor, dt_s, np.random.default_rng(config.seed))
         self._measured_joints = np.zeros(5)
+        self._sensor_position = np.zeros(3)
+        self._sensor_rotation = np.zeros((3, 3))
         self._update_measured_joints()
         self.last_loop: PositionLoopResult = self.loop.result
 
@@ -64,8 +66,10 @@ class JointChainPlant:
         """The force sensor in its own frame, expressed in the base frame via FK of the encoders."""
         in_sensor = self.plant.contact_wrench_sensor()[:3]
         measured = self.sensor.measure(in_sensor)
-        rotation = self.loop.kinematics.sensor_rotation(self._measured_joints)
-        result: FloatArray = rotation @ measured
+        self.loop.kinematics.sensor_pose_into(
+            self._measured_joints, self._sensor_position, self._sensor_rotation
+        )
+        result: FloatArray = self._sensor_rotation @ measured
         return result
 
     def step(self, xc: FloatArray, xc_dot: FloatArray) -> None:

@@ -98,7 +98,9 @@ def run_experiment(config: Irb6Config) -> SimTrace:
     if config.plant.chain == "joint":
         plant = JointChainPlant(config.robot, config.plant, dt, start)
     else:
-        plant = CartesianPlant(config.plant, dt, start)
+        plant = CartesianPlant(
+            config.plant, dt, start, config.robot.position_loop.position_gain_per_s
+        )
     controller = AdaptiveImpedanceController(config.controller, dt)
     controller.reset(start)
     task = TaskRunner(config.task)
