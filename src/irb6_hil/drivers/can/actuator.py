@@ -1,0 +1,321 @@
+"""``can``: CiA 402 drives in cyclic synchronous velocity mode through canopen on any python-can bus.
+
+Start-up (``open``): per drive, wait for its SDO server, NMT pre-operational, check the profile (402),
+mode 9 (CSV), the PDO mapping by SDO (see :mod:`.setup`), SYNC period 0x1006 and heartbeat 0x1017;
+then NMT operational, one SYNC, and the first TPDOs must arrive within ``startup_timeout_s``.
+
+Per cycle: ``write()`` sends RPDO1 (controlword, target velocity) to every drive and then one SYNC,
+so the daemon is the SYNC producer at the loop rate; the drives apply the RPDOs on that SYNC and
+answer with TPDO1 (statusword, velocity) and TPDO2 (position). The next ``read()`` waits at most
+``feedback_timeout_s`` for those answers. A cycle without ``write()`` still gets its SYNC: the next
+``read()`` sends the RPDOs with the held setpoint (zero once its time to live ran out) and the SYNC.
+
+Faults (latched, with a reason): statusword fault bit; a drive leaving operation enabled; TPDOs
+missing for ``feedback_missing_cycles``; no heartbeat within ``heartbeat_timeout_s``; a node not
+OPERATIONAL; EMCY; and the bus faults of :class:`~.link.CanLink`. ``enable()`` runs fault reset and
+0x06 -> 0x07 -> 0x0F, checking the statusword (mask 0x6F: 0x21, 0x23, 0x27) after each step.
+``disable()`` sends disable voltage (0x00) and ``quick_stop()`` quick stop (0x02), applied at the next
+SYNC; ``close()`` sends quick stop and disable voltage with a SYNC each, then NMT pre-operational.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import can
+import canopen
+import numpy as np
+import structlog
+
+from irb6_hil.drivers.base import Actuator, ActuatorFault, FloatArray, MotorState
+from irb6_hil.drivers.can import cia402, frames
+from irb6_hil.drivers.can.link import CanLink
+from irb6_hil.drivers.can.setup import start_node
+from irb6_hil.drivers.config import CanConfig
+from irb6_hil.errors import DriverInitError, DriverIOError, DriverTimeoutError
+
+_log = structlog.get_logger(__name__)
+_EMCY_NAMES = {
+    0x2: "current",
+    0x3: "voltage",
+    0x4: "temperature",
+    0x5: "hardware",
+    0x8: "monitoring",
+}
+
+
+class CanActuator(Actuator):
+    """Five (or ``len(node_ids)``) CiA 402 drives behind one :class:`CanLink`."""
+
+    backend = "can"
+
+    def __init__(
+        self,
+        config: CanConfig,
+        acquire: Callable[[], CanLink],
+        release: Callable[[CanLink], None],
+        counts_per_rev: int,
+        period_s: float,
+    ) -> None:
+        super().__init__(len(config.node_ids), self._now)
+        self._acquire, self._release = acquire, release
+        self._link_or_none: CanLink | None = None
+        self._config = config
+        self._period_s = period_s
+        self._ids = config.node_ids
+        self._counts_per_rad = counts_per_rev / (2.0 * math.pi)
+        self._eds = str(config.eds_path())
+        n = self.n_axes
+        self._nodes: list[canopen.RemoteNode] = []
+        self._rpdo = [
+            can.Message(
+                arbitration_id=cia402.RPDO1_BASE + node, data=bytes(6), is_extended_id=False
+            )
+            for node in self._ids
+        ]
+        self._controlword = cia402.CW_DISABLE_VOLTAGE
+        self._velocity_counts = [0] * n
+        self._synced = False
+        self._operational = False
+        # Feedback, written by the receive thread under link.cond.
+        self._statusword = [0] * n
+        self._velocity = [0] * n
+        self._position = [0] * n
+        self._tpdo1_sync = [-1] * n
+        self._tpdo2_sync = [-1] * n
+        self._heartbeat_ns = [0] * n
+        self._nmt_state = [cia402.NMT_PRE_OPERATIONAL] * n
+        self._missing = [0] * n
+
+    @property
+    def _link(self) -> CanLink:
+        link = self._link_or_none
+        assert link is not None, "can: the link exists only while the driver is open"
+        return link
+
+    def _now(self) -> int:
+        link = self._link_or_none
+        return link.clock_ns() if link is not None else time.monotonic_ns()
+
+    # Start-up and shutdown.
+    def _open(self) -> None:
+        link = self._link_or_none = self._acquire()
+        link.fault_sink = self.set_fault
+        network = link.network
+        assert network is not None
+        for axis, node_id in enumerate(self._ids):
+            self._attach(axis, node_id)
+            try:
+                node = canopen.RemoteNode(node_id, self._eds)
+            except (OSError, ValueError, KeyError) as err:
+                raise DriverInitError(f"can: cannot load EDS {self._eds}: {err}") from err
+            network.add_node(node)
+            # This driver decodes heartbeat and EMCY itself (with length checks); drop canopen's.
+            network.unsubscribe(cia402.HEARTBEAT_BASE + node_id, node.nmt.on_heartbeat)
+            network.unsubscribe(cia402.EMCY_BASE + node_id, node.emcy.on_emcy)
+            self._nodes.append(node)
+        for node in self._nodes:
+            start_node(node, self._config, self._period_s)
+        for node in self._nodes:
+            node.nmt.state = "OPERATIONAL"
+        now = link.clock_ns()
+        self._heartbeat_ns = [now] * self.n_axes
+        self._emit()
+        if not link.wait(self._all_answered, self._config.startup_timeout_s):
+            missing = [self._ids[i] for i in range(self.n_axes) if not self._answered(i)]
+            raise DriverInitError(f"can: no TPDO1/TPDO2 from node(s) {missing} after NMT start")
+        with link.cond:
+            self._nmt_state = [cia402.NMT_OPERATIONAL] * self.n_axes
+        self._operational = True
+
+    def _attach(self, axis: int, node_id: int) -> None:
+        link = self._link
+        link.attach(cia402.TPDO1_BASE + node_id, lambda data: self._on_tpdo1(link, axis, data))
+        link.attach(cia402.TPDO2_BASE + node_id, lambda data: self._on_tpdo2(link, axis, data))
+        link.attach(
+            cia402.HEARTBEAT_BASE + node_id, lambda data: self._on_heartbeat(link, axis, data)
+        )
+        link.attach(cia402.EMCY_BASE + node_id, lambda data: self._on_emcy(axis, data))
+
+    def _close(self) -> None:
+        link = self._link_or_none
+        if link is None:
+            return
+        try:
+            if self._operational and link.bus is not None:
+                for controlword in (cia402.CW_QUICK_STOP, cia402.CW_DISABLE_VOLTAGE):
+                    self._controlword = controlword
+                    self._velocity_counts = [0] * self.n_axes
+                    self._emit()
+                for node in self._nodes:
+                    node.nmt.state = "PRE-OPERATIONAL"
+        except (can.CanError, OSError, RuntimeError) as err:
+            _log.warning("can: stopping the drives on close failed", error=str(err))
+        finally:
+            self._operational = False
+            link.fault_sink = None
+            self._link_or_none = None
+            self._release(link)
+
+    # Receive thread.
+    def _on_tpdo1(self, link: CanLink, axis: int, data: bytearray) -> None:
+        statusword, velocity = frames.decode_tpdo1(data)
+        with link.cond:
+            self._statusword[axis], self._velocity[axis] = statusword, velocity
+            self._tpdo1_sync[axis] = link.sync_count
+            link.cond.notify_all()
+
+    def _on_tpdo2(self, link: CanLink, axis: int, data: bytearray) -> None:
+        position = frames.decode_tpdo2(data)
+        with link.cond:
+            self._position[axis] = position
+            self._tpdo2_sync[axis] = link.sync_count
+            link.cond.notify_all()
+
+    def _on_heartbeat(self, link: CanLink, axis: int, data: bytearray) -> None:
+        state = frames.decode_heartbeat(data)
+        with link.cond:
+            self._heartbeat_ns[axis] = link.clock_ns()
+            self._nmt_state[axis] = state
+
+    def _on_emcy(self, axis: int, data: bytearray) -> None:
+        code, register = frames.decode_emcy(data)
+        if code:  # 0 is "error reset": the latch stays until enable()
+            kind = _EMCY_NAMES.get(code >> 12, "error")
+            self.set_fault(
+                ActuatorFault.EMCY,
+                f"node {self._ids[axis]}: EMCY {code:#06x} ({kind}), error register {register:#04x}",
+            )
+
+    def _answered(self, axis: int) -> bool:
+        count = self._link.sync_count
+        return self._tpdo1_sync[axis] == count and self._tpdo2_sync[axis] == count
+
+    def _all_answered(self) -> bool:
+        return all(self._answered(axis) for axis in range(self.n_axes))
+
+    # Per cycle.
+    def _emit(self) -> None:
+        """RPDO1 to every drive, then SYNC. Real-time."""
+        link, controlword = self._link, self._controlword
+        for msg, velocity in zip(self._rpdo, self._velocity_counts, strict=True):
+            msg.data = bytearray(frames.encode_rpdo1(controlword, velocity))
+            link.send(msg)
+        link.send_sync()
+        self._synced = True
+
+    def _write(self, setpoints_rad_s: FloatArray, deadline_ns: int) -> None:
+        self._velocity_counts = [round(v) for v in (setpoints_rad_s * self._counts_per_rad)]
+        self._emit()
+
+    def _read(self) -> MotorState:
+        link = self._link
+        if not self._synced:
+            self._emit()
+        self._synced = False
+        link.wait(self._all_answered, self._config.feedback_timeout_s)
+        with link.cond:
+            fresh = [self._answered(axis) for axis in range(self.n_axes)]
+            statusword = list(self._statusword)
+            position = np.array(self._position, dtype=np.float64)
+            velocity = np.array(self._velocity, dtype=np.float64)
+            heartbeat_ns = list(self._heartbeat_ns)
+            nmt_state = list(self._nmt_state)
+        self._check(fresh, statusword, heartbeat_ns, nmt_state)
+        return MotorState(
+            position / self._counts_per_rad,
+            velocity / self._counts_per_rad,
+            self._clock(),
+            all(fresh),
+            False,
+            False,
+            "",
+        )
+
+    def _check(
+        self, fresh: list[bool], statusword: list[int], heartbeat_ns: list[int], nmt: list[int]
+    ) -> None:
+        """Turn this cycle's feedback into latched faults (reasons built only on a new fault)."""
+        now, config, faults = self._clock(), self._config, self._faults
+        timeout_ns = int(config.heartbeat_timeout_s * 1e9)
+        enabled = self._controlword == cia402.CW_ENABLE_OPERATION
+        for axis, node in enumerate(self._ids):
+            self._missing[axis] = 0 if fresh[axis] else self._missing[axis] + 1
+            if self._missing[axis] >= config.feedback_missing_cycles:
+                if not faults & ActuatorFault.FEEDBACK_MISSING:
+                    self.set_fault(
+                        ActuatorFault.FEEDBACK_MISSING,
+                        f"node {node}: no TPDO for {self._missing[axis]} cycles",
+                    )
+            word = statusword[axis]
+            if word & cia402.SW_FAULT_BIT and not faults & ActuatorFault.DRIVE_FAULT:
+                self.set_fault(ActuatorFault.DRIVE_FAULT, f"node {node}: drive fault ({word:#06x})")
+            elif enabled and fresh[axis] and word & cia402.SW_STATE_MASK != 0x27:
+                if not faults & ActuatorFault.STATE_LOST:
+                    state = cia402.describe_statusword(word)
+                    self.set_fault(ActuatorFault.STATE_LOST, f"node {node}: {state} ({word:#06x})")
+            if self._config.heartbeat_producer_ms and now - heartbeat_ns[axis] > timeout_ns:
+                if not faults & ActuatorFault.HEARTBEAT_LOST:
+                    age = (now - heartbeat_ns[axis]) / 1e9
+                    self.set_fault(
+                        ActuatorFault.HEARTBEAT_LOST, f"node {node}: no heartbeat for {age:.3f} s"
+                    )
+            if nmt[axis] != cia402.NMT_OPERATIONAL and not faults & ActuatorFault.NMT_STATE:
+                self.set_fault(ActuatorFault.NMT_STATE, f"node {node}: NMT state {nmt[axis]:#04x}")
+        self._link.bus_state_fault()
+
+    def _expire(self) -> None:
+        self._velocity_counts = [0] * self.n_axes
+
+    # Power.
+    def _step_to(self, controlword: int, mask: int, value: int, name: str) -> None:
+        """Send ``controlword`` every cycle until every drive's statusword & mask == value."""
+        self._controlword = controlword
+        self._velocity_counts = [0] * self.n_axes
+        link, config = self._link, self._config
+        deadline = time.monotonic() + config.enable_timeout_s
+        while True:
+            self._emit()
+            link.wait(self._all_answered, config.feedback_timeout_s)
+            with link.cond:
+                words = list(self._statusword)
+            if all(word & mask == value for word in words):
+                return
+            if time.monotonic() > deadline:
+                late = [
+                    f"node {node} {word:#06x}"
+                    for node, word in zip(self._ids, words, strict=True)
+                    if word & mask != value
+                ]
+                raise DriverTimeoutError(f"can: drives did not reach {name}: {', '.join(late)}")
+
+    def _enable(self) -> None:
+        with self._link.cond:
+            nmt = list(self._nmt_state)
+            words = list(self._statusword)
+        down = [node for node, state in zip(self._ids, nmt, strict=True) if state != 5]
+        if down:
+            raise DriverIOError(f"can: node(s) {down} not NMT operational")
+        self._missing = [0] * self.n_axes
+        if any(word & cia402.SW_FAULT_BIT for word in words):
+            self._step_to(cia402.CW_DISABLE_VOLTAGE, 0, 0, "fault reset")  # bit 7 low first
+            self._step_to(cia402.CW_FAULT_RESET, 0x4F, 0x40, "switch on disabled")
+        self._step_to(cia402.CW_SHUTDOWN, cia402.SW_STATE_MASK, 0x21, "ready to switch on")
+        self._step_to(cia402.CW_SWITCH_ON, cia402.SW_STATE_MASK, 0x23, "switched on")
+        self._step_to(cia402.CW_ENABLE_OPERATION, cia402.SW_STATE_MASK, 0x27, "operation enabled")
+
+    def _send_rpdos(self, controlword: int) -> None:
+        """New controlword with zero velocity, applied by the drives at the next SYNC."""
+        self._controlword = controlword
+        self._velocity_counts = [0] * self.n_axes
+        for msg in self._rpdo:
+            msg.data = bytearray(frames.encode_rpdo1(controlword, 0))
+            self._link.send(msg)
+
+    def _disable(self) -> None:
+        self._send_rpdos(cia402.CW_DISABLE_VOLTAGE)
+
+    def _quick_stop(self) -> None:
+        self._send_rpdos(cia402.CW_QUICK_STOP)

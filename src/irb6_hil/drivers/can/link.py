@@ -1,0 +1,221 @@
+"""One CAN bus shared by the CAN actuator and the CAN force sensor: bus, canopen network, SYNC.
+
+The link opens the python-can bus and a ``canopen.Network`` on it (SDO, NMT and PDO set-up go through
+canopen), and adds itself as a python-can listener that sees every received frame first. Every COB-ID
+the configuration expects is in one table, built at open, with its length and an optional handler:
+
+* an error frame: counted, a fault once past ``error_frames_tolerated`` (bus-off always is one);
+* a COB-ID outside the table (or a remote or extended frame): UNKNOWN_COB_ID;
+* a frame of the wrong length for its COB-ID: BAD_FRAME; a handler's DecodeError likewise;
+* a receive error from python-can: BUS_ERROR; the receive thread retries every 10 ms (handled in
+  ``Listener.on_error``, so python-can neither stops nor spins).
+
+Faults go to ``fault_sink`` (the actuator's latch) and, for the bus as a whole, to ``bus_fault`` so a
+force sensor on the same bus reports them too. Per-cycle frames (RPDOs, SYNC) are sent straight on the
+bus with prebuilt messages; a send error is a BUS_ERROR fault, never an exception.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import canopen
+
+from irb6_hil.drivers.base import ActuatorFault
+from irb6_hil.drivers.can import cia402, frames
+from irb6_hil.drivers.config import CanConfig
+from irb6_hil.errors import DecodeError, DriverInitError
+
+Handler = Callable[[bytearray], None]
+FaultSink = Callable[[ActuatorFault, str], None]
+BusFactory = Callable[[], can.BusABC]
+ANY_LENGTH = -1
+_RECEIVE_RETRY_S = 0.01
+
+
+def expected_cob_ids(config: CanConfig) -> dict[int, int]:
+    """COB-ID -> frame length of everything that may legitimately arrive on this bus."""
+    table: dict[int, int] = {}
+    for node in config.node_ids:
+        table[cia402.EMCY_BASE + node] = frames.EMCY.size
+        table[cia402.TPDO1_BASE + node] = frames.TPDO1.size
+        table[cia402.TPDO2_BASE + node] = frames.TPDO2.size
+        table[cia402.SDO_TX_BASE + node] = 8
+        table[cia402.HEARTBEAT_BASE + node] = 1
+    table[config.sensor.force_id] = frames.SENSOR.size
+    table[config.sensor.moment_id] = frames.SENSOR.size
+    for cob_id in config.extra_cob_ids:
+        table[cob_id] = ANY_LENGTH
+    return table
+
+
+@dataclass(slots=True)
+class _Route:
+    """Where frames of one COB-ID go."""
+
+    length: int
+    handler: Handler | None = None
+    pending: tuple[bytearray, int] | None = None  # a frame that came before its handler
+
+
+class CanLink(can.Listener):
+    """The bus, the network and the frame table. Handlers run in python-can's receive thread."""
+
+    def __init__(self, config: CanConfig, period_s: float, bus_factory: BusFactory | None = None):
+        self.config = config
+        self.period_ns = round(period_s * 1e9)
+        self._bus_factory = bus_factory
+        self.bus: can.BusABC | None = None
+        self.network: canopen.Network | None = None
+        self.cond = threading.Condition()
+        self.sync_count = 0
+        self._table = {cob: _Route(length) for cob, length in expected_cob_ids(config).items()}
+        self._sync = can.Message(arbitration_id=cia402.SYNC_COB_ID, data=b"", is_extended_id=False)
+        self._sync_clock = config.clock == "sync"
+        self._error_frames = 0
+        self.fault_sink: FaultSink | None = None
+        self.bus_fault = ""
+        self.users = 0
+
+    # Lifecycle.
+    def open(self) -> None:
+        """Open the bus and start reception (may block briefly)."""
+        config = self.config
+        try:
+            if self._bus_factory is not None:
+                self.bus = self._bus_factory()
+            else:
+                self.bus = can.Bus(
+                    interface=config.interface, channel=config.channel, bitrate=config.bitrate
+                )
+        except (can.CanError, OSError, ValueError, ImportError) as err:
+            raise DriverInitError(
+                f"can: cannot open {config.interface} channel {config.channel!r}: {err}"
+            ) from err
+        network = canopen.Network(self.bus)
+        listeners: list[Any] = network.listeners
+        listeners.append(self)
+        network.connect()
+        self.network = network
+
+    def close(self) -> None:
+        """Stop reception and shut the bus down. Safe to call twice."""
+        network, self.network = self.network, None
+        if network is not None:
+            network.disconnect()
+        elif self.bus is not None:
+            self.bus.shutdown()
+        self.bus = None
+
+    def clock_ns(self) -> int:
+        """Driver time: SYNC count x period with the simulated peer, else the monotonic clock."""
+        if self._sync_clock:
+            return self.sync_count * self.period_ns
+        return time.monotonic_ns()
+
+    def attach(self, cob_id: int, handler: Handler | None) -> None:
+        """Route frames of an expected COB-ID to ``handler`` (called in the receive thread).
+
+        A frame of this COB-ID that answered the current SYNC before the handler existed is handed
+        over at once (the sensor attaches after the actuator's first SYNC).
+        """
+        with self.cond:
+            route = self._table[cob_id]
+            route.handler = handler
+            pending, route.pending = route.pending, None
+        if handler is not None and pending is not None and pending[1] == self.sync_count:
+            handler(pending[0])
+
+    # Faults.
+    def fault(self, flag: ActuatorFault, reason: str, bus_wide: bool = False) -> None:
+        """Report a fault to the actuator's latch (and to the sensor when it concerns the bus)."""
+        if bus_wide and not self.bus_fault:
+            self.bus_fault = reason
+        sink = self.fault_sink
+        if sink is not None:
+            sink(flag, reason)
+
+    def bus_state_fault(self) -> None:
+        """Poll python-can's bus state once per cycle: ERROR means bus-off."""
+        bus = self.bus
+        if bus is not None and bus.state is can.BusState.ERROR:
+            self.fault(ActuatorFault.BUS_OFF, "CAN controller is bus-off", bus_wide=True)
+
+    # python-can Listener.
+    def on_message_received(self, msg: can.Message) -> None:
+        """Validate and route one frame (receive thread)."""
+        if msg.is_error_frame:
+            self._on_error_frame(msg)
+            return
+        route = None
+        if not (msg.is_remote_frame or msg.is_extended_id):
+            route = self._table.get(msg.arbitration_id)
+        if route is None:
+            kind = "remote frame" if msg.is_remote_frame else "frame"
+            self.fault(
+                ActuatorFault.UNKNOWN_COB_ID,
+                f"unknown {kind} with COB-ID {msg.arbitration_id:#05x}",
+            )
+            return
+        length, handler = route.length, route.handler
+        if length != ANY_LENGTH and len(msg.data) != length:
+            self.fault(
+                ActuatorFault.BAD_FRAME,
+                f"COB-ID {msg.arbitration_id:#05x}: {len(msg.data)} bytes, expected {length}",
+            )
+            return
+        if handler is None:
+            route.pending = (msg.data, self.sync_count)
+            return
+        try:
+            handler(msg.data)
+        except DecodeError as err:
+            self.fault(ActuatorFault.BAD_FRAME, f"COB-ID {msg.arbitration_id:#05x}: {err}")
+
+    def _on_error_frame(self, msg: can.Message) -> None:
+        bus_off, description = frames.decode_error_frame(msg.arbitration_id, msg.data)
+        self._error_frames += 1
+        if bus_off:
+            self.fault(ActuatorFault.BUS_OFF, description, bus_wide=True)
+        elif self._error_frames > self.config.error_frames_tolerated:
+            self.fault(ActuatorFault.BUS_ERROR, description, bus_wide=True)
+
+    def on_error(self, exc: Exception) -> None:
+        """python-can's receive failed: latch BUS_ERROR; retry reception after a pause."""
+        self.fault(ActuatorFault.BUS_ERROR, f"CAN receive failed: {exc}", bus_wide=True)
+        network = self.network
+        if network is not None and network.notifier is not None:
+            network.notifier.exception = None  # handled here; canopen must not re-raise it
+        time.sleep(_RECEIVE_RETRY_S)  # the receive thread only, never the loop
+
+    def stop(self) -> None:
+        """Listener protocol; nothing to release."""
+
+    # Sending (loop thread).
+    def send(self, msg: can.Message) -> bool:
+        """Send one frame; a failure is a BUS_ERROR fault. Real-time."""
+        bus = self.bus
+        if bus is None:
+            return False
+        try:
+            bus.send(msg)
+        except (can.CanError, OSError) as err:
+            self.fault(ActuatorFault.BUS_ERROR, f"CAN send failed: {err}", bus_wide=True)
+            return False
+        return True
+
+    def send_sync(self) -> None:
+        """One SYNC: the cycle's tick. TPDOs that arrive from now on answer this SYNC."""
+        with self.cond:
+            self.sync_count += 1
+        self.send(self._sync)
+
+    def wait(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Wait (bounded) until ``done()`` holds; handlers notify after every update."""
+        with self.cond:
+            return self.cond.wait_for(done, timeout_s)

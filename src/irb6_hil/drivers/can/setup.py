@@ -1,0 +1,119 @@
+"""Start-up of one CiA 402 drive by SDO: presence, profile, mode, PDO mapping, SYNC period, heartbeat.
+
+The mapping (reference): RPDO1 = controlword + target velocity, TPDO1 = statusword + velocity actual,
+TPDO2 = position actual, all transmission type 1 (synchronous, every SYNC); every other PDO of the
+drive is disabled. ``pdo_setup: verify`` reads the mapping back and refuses a different one instead
+of writing it (for drives whose mapping is fixed or stored by the integrator).
+
+canopen is only partly annotated, so its node and PDO objects are typed ``Any`` here.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from canopen.sdo.exceptions import SdoError
+
+from irb6_hil.drivers.can import cia402
+from irb6_hil.drivers.config import CanConfig
+from irb6_hil.errors import DriverInitError
+
+TRANSMISSION_SYNC = 1
+RPDO1_MAP = ((cia402.CONTROLWORD, 0, 16), (cia402.TARGET_VELOCITY, 0, 32))
+TPDO1_MAP = ((cia402.STATUSWORD, 0, 16), (cia402.VELOCITY_ACTUAL, 0, 32))
+TPDO2_MAP = ((cia402.POSITION_ACTUAL, 0, 32),)
+_PRESENCE_RETRY_S = 0.05
+
+
+def wait_for_node(node: Any, timeout_s: float) -> int:
+    """Read the device type (0x1000) until the node answers; returns it."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return int.from_bytes(node.sdo.upload(cia402.DEVICE_TYPE, 0)[:4], "little")
+        except SdoError as err:
+            if time.monotonic() > deadline:
+                raise DriverInitError(
+                    f"can: node {node.id} does not answer SDO within {timeout_s} s "
+                    f"(powered, right node id and bitrate?): {err}"
+                ) from err
+            time.sleep(_PRESENCE_RETRY_S)
+
+
+def start_node(node: Any, config: CanConfig, period_s: float) -> None:
+    """Everything a drive needs before NMT operational; raises DriverInitError with the reason."""
+    node.sdo.RESPONSE_TIMEOUT = config.sdo_timeout_s
+    device_type = wait_for_node(node, config.startup_timeout_s)
+    node.nmt.state = "PRE-OPERATIONAL"
+    if device_type & 0xFFFF != cia402.PROFILE_CIA402:
+        raise DriverInitError(
+            f"can: node {node.id} is not a CiA 402 drive (0x1000 = {device_type:#x})"
+        )
+    try:
+        node.sdo[cia402.MODES_OF_OPERATION].raw = cia402.MODE_CSV
+        mode = node.sdo[cia402.MODES_DISPLAY].raw
+        if mode != cia402.MODE_CSV:
+            raise DriverInitError(f"can: node {node.id} shows mode {mode}, not 9 (CSV)")
+        if config.pdo_setup == "configure":
+            _configure_pdos(node)
+        else:
+            _verify_pdos(node)
+        node.sdo[cia402.SYNC_PERIOD].raw = round(period_s * 1e6)
+        if config.heartbeat_producer_ms:
+            node.sdo[cia402.HEARTBEAT_PRODUCER].raw = config.heartbeat_producer_ms
+    except (SdoError, KeyError) as err:
+        raise DriverInitError(f"can: node {node.id}: start-up by SDO failed: {err!r}") from err
+    _unsubscribe_pdos(node)
+
+
+def _set_map(pdo_map: Any, cob_id: int, entries: tuple[tuple[int, int, int], ...]) -> None:
+    pdo_map.clear()
+    for index, subindex, bits in entries:
+        pdo_map.add_variable(index, subindex, bits)
+    pdo_map.cob_id = cob_id
+    pdo_map.trans_type = TRANSMISSION_SYNC
+    pdo_map.enabled = True
+
+
+def _configure_pdos(node: Any) -> None:
+    node.rpdo.read()
+    node.tpdo.read()
+    for pdo_map in (*node.rpdo.map.values(), *node.tpdo.map.values()):
+        pdo_map.clear()
+        pdo_map.enabled = False
+    _set_map(node.rpdo[1], cia402.RPDO1_BASE + node.id, RPDO1_MAP)
+    _set_map(node.tpdo[1], cia402.TPDO1_BASE + node.id, TPDO1_MAP)
+    _set_map(node.tpdo[2], cia402.TPDO2_BASE + node.id, TPDO2_MAP)
+    node.rpdo.save()
+    node.tpdo.save()
+
+
+def _layout(pdo_map: Any) -> tuple[tuple[int, int, int], ...]:
+    return tuple((var.index, var.subindex, var.length) for var in pdo_map.map)
+
+
+def _verify_pdos(node: Any) -> None:
+    node.rpdo.read()
+    node.tpdo.read()
+    wanted = (
+        ("RPDO1", node.rpdo[1], cia402.RPDO1_BASE + node.id, RPDO1_MAP),
+        ("TPDO1", node.tpdo[1], cia402.TPDO1_BASE + node.id, TPDO1_MAP),
+        ("TPDO2", node.tpdo[2], cia402.TPDO2_BASE + node.id, TPDO2_MAP),
+    )
+    for name, pdo_map, cob_id, entries in wanted:
+        found = (pdo_map.enabled, pdo_map.cob_id, pdo_map.trans_type, _layout(pdo_map))
+        if found != (True, cob_id, TRANSMISSION_SYNC, entries):
+            raise DriverInitError(
+                f"can: node {node.id} {name} is (enabled, COB-ID, type, map) = {found}, "
+                f"expected {(True, cob_id, TRANSMISSION_SYNC, entries)}"
+            )
+
+
+def _unsubscribe_pdos(node: Any) -> None:
+    """canopen subscribes saved PDOs; the driver decodes them itself, so drop those callbacks."""
+    network = node.network
+    for pdo_map in (*node.rpdo.map.values(), *node.tpdo.map.values()):
+        callbacks = network.subscribers.get(pdo_map.cob_id, [])
+        if pdo_map.on_message in callbacks:
+            network.unsubscribe(pdo_map.cob_id, pdo_map.on_message)

@@ -1,0 +1,125 @@
+"""The JR3 receiver's DSP sensor block: word offsets, bits, commands, and a memory view of 16-bit words.
+
+Offsets are in 16-bit DSP words from the start of the sensor block (reference: the Linux comedi
+driver's jr3_pci.h as summarised in ``reference/robot-and-sensor.md``). On the PCI card each word sits
+in the low half of a 32-bit location, so a word's byte address is ``base + offset * 4``.
+"""
+
+from __future__ import annotations
+
+import enum
+import mmap
+
+from irb6_hil.errors import DecodeError
+
+# Word offsets within the sensor block.
+DEFAULT_FULL_SCALE = 0x068
+MIN_FULL_SCALE = 0x070
+MAX_FULL_SCALE = 0x078
+FULL_SCALE = 0x080  # fx fy fz mx my mz v1 v2; forces in N, moments in dN m (units = 1)
+OFFSETS = 0x088  # fx fy fz mx my mz
+OFFSET_NUM = 0x08E
+FILTER0 = 0x090  # decoupled, offsets removed, unfiltered; filter n at FILTER0 + 8 n
+FILTER_STRIDE = 0x008
+NEAR_SAT_VALUE = 0x0E0
+SAT_VALUE = 0x0E1
+COMMAND_WORD2 = 0x0E5
+COMMAND_WORD1 = 0x0E6
+COMMAND_WORD0 = 0x0E7
+COUNT1 = 0x0E8  # count n (1-6) at COUNT1 + n - 1; filter n's counter
+ERROR_COUNT = 0x0EE
+WARNINGS = 0x0F0
+ERRORS = 0x0F1
+SOFTWARE_VER_NO = 0x0F5
+SERIAL_NO = 0x0F8
+MODEL_NO = 0x0F9
+UNITS = 0x0FC
+BITS = 0x0FD
+THICKNESS = 0x0FF
+BLOCK_WORDS = 0x100  # the reader never looks beyond this
+
+COUNTS_FULL_SCALE = 16384  # decoupled data: +-16384 counts = +- full scale
+UNITS_NEWTON = 1  # forces in N, moments in dN m
+DSP_RATE_HZ = 8000.0  # a typical sensor's sample rate; filter1 counts at this rate
+FILTER_CUTOFFS_HZ = (8000.0, 500.0, 125.0, 31.25, 7.813, 1.953, 0.4883)  # filter0 is unfiltered
+
+# Commands written to command word 0; the DSP answers 0 (done) or a negative number (error).
+CMD_USE_TRANSFORM = 0x0500  # + transform number
+CMD_USE_OFFSET = 0x0600  # + offset set number
+CMD_SET_OFFSETS = 0x0700
+CMD_RESET_OFFSETS = 0x0800
+CMD_SET_FULL_SCALES = 0x0A00
+
+
+class ErrorBits(enum.IntFlag):
+    """The errors word (0x0f1)."""
+
+    FX_SATURATED = 0x0001
+    FY_SATURATED = 0x0002
+    FZ_SATURATED = 0x0004
+    MX_SATURATED = 0x0008
+    MY_SATURATED = 0x0010
+    MZ_SATURATED = 0x0020
+    MEMORY_ERROR = 0x0400
+    SENSOR_CHANGE = 0x0800
+    SYSTEM_BUSY = 0x1000
+    CAL_CRC_BAD = 0x2000
+    WATCHDOG2 = 0x4000
+    WATCHDOG = 0x8000
+
+
+SATURATION_MASK = 0x003F
+WATCHDOG_MASK = int(ErrorBits.WATCHDOG | ErrorBits.WATCHDOG2)
+SENSOR_ERROR_MASK = int(ErrorBits.MEMORY_ERROR | ErrorBits.SENSOR_CHANGE | ErrorBits.CAL_CRC_BAD)
+AXES = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def to_signed(word: int) -> int:
+    """A 16-bit word as a signed number."""
+    word &= 0xFFFF
+    return word - 0x10000 if word & 0x8000 else word
+
+
+class WordMemory:
+    """16-bit DSP words in a byte buffer (a bytearray for the emulation, an mmap for the card).
+
+    ``word_stride`` is 2 for packed words or 4 for the PCI layout (a word in the low half of each
+    32-bit location). Element reads are single 2- or 4-byte loads.
+    """
+
+    def __init__(
+        self, buffer: bytearray | mmap.mmap, word_stride: int, base_bytes: int = 0
+    ) -> None:
+        if word_stride not in (2, 4):
+            raise DecodeError(f"JR3 word stride must be 2 or 4, not {word_stride}")
+        end = base_bytes + BLOCK_WORDS * word_stride
+        view = memoryview(buffer)
+        if base_bytes < 0 or len(view) < end or base_bytes % word_stride:
+            view.release()
+            raise DecodeError(
+                f"JR3 memory of {len(buffer)} bytes cannot hold a sensor block at {base_bytes:#x}"
+            )
+        self._bytes = view
+        self._words = view[base_bytes:end].cast("H" if word_stride == 2 else "I")
+
+    def read(self, offset: int) -> int:
+        """The unsigned 16-bit word at ``offset``."""
+        return int(self._words[offset]) & 0xFFFF
+
+    def read_signed(self, offset: int) -> int:
+        """The word at ``offset`` as a signed number."""
+        return to_signed(self._words[offset])
+
+    def read_signed_block(self, offset: int, count: int) -> list[int]:
+        """``count`` consecutive words from ``offset``, signed."""
+        words = self._words
+        return [to_signed(words[offset + i]) for i in range(count)]
+
+    def write(self, offset: int, value: int) -> None:
+        """Store the low 16 bits of ``value`` at ``offset``."""
+        self._words[offset] = value & 0xFFFF
+
+    def release(self) -> None:
+        """Drop the views so that the underlying mmap can be closed."""
+        self._words.release()
+        self._bytes.release()

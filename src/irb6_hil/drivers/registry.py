@@ -1,0 +1,228 @@
+"""The driver registry (python-can ``BACKENDS`` style) and ``open_drivers``, the loop's one entry point.
+
+``BACKENDS`` maps a backend name to ``(module, class)``; the entry-point group ``irb6_hil.drivers``
+adds third-party backends (``name = "package.module:BackendClass"``; a built-in name cannot be
+replaced). A backend is imported only when a configuration names it, so a missing optional
+dependency breaks only that backend. A backend class provides ``force_sensor(context)`` and/or
+``actuator(context)``, each returning an unopened driver.
+
+``open_drivers(config)`` opens the actuator first (it owns time: it steps the simulated world or
+produces the CAN SYNC), then the force sensor, and returns a :class:`Drivers` container holding
+both, the shared simulated world (when one lives in this process) and the in-process bus peer.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from types import TracebackType
+from typing import TYPE_CHECKING, ClassVar
+
+from irb6_hil.drivers.base import Actuator, ForceSensor
+from irb6_hil.drivers.world import PlantFactory, SimWorld, default_plant_factory
+from irb6_hil.errors import DriverError, DriverInitError
+
+if TYPE_CHECKING:
+    from irb6_hil.config.schema import Irb6Config
+    from irb6_hil.drivers.can.link import BusFactory, CanLink
+    from irb6_hil.sim.bus_peer import BusPeer
+
+ENTRY_POINT_GROUP = "irb6_hil.drivers"
+
+BACKENDS: dict[str, tuple[str, str]] = {
+    "sim-daq": ("irb6_hil.drivers.sim_daq", "SimDaqBackend"),
+    "jr3": ("irb6_hil.drivers.jr3.sensor", "Jr3Backend"),
+    "jr3-mock": ("irb6_hil.drivers.jr3.sensor", "Jr3MockBackend"),
+    "can": ("irb6_hil.drivers.can.backend", "CanBackend"),
+    "socketcan": ("irb6_hil.drivers.can.backend", "SocketCanBackend"),
+}
+
+
+class Backend:
+    """A named driver backend; override the roles it provides."""
+
+    name: ClassVar[str] = "?"
+
+    @classmethod
+    def force_sensor(cls, context: DriverContext) -> ForceSensor:
+        """An unopened force sensor."""
+        raise DriverInitError(f"driver backend {cls.name!r} has no force-sensor role")
+
+    @classmethod
+    def actuator(cls, context: DriverContext) -> Actuator:
+        """An unopened actuator."""
+        raise DriverInitError(f"driver backend {cls.name!r} has no actuator role")
+
+
+def known_backends() -> dict[str, tuple[str, str]]:
+    """The built-in table plus the installed entry points."""
+    table = dict(BACKENDS)
+    for entry in entry_points(group=ENTRY_POINT_GROUP):
+        module, _, attribute = entry.value.partition(":")
+        table.setdefault(entry.name, (module, attribute))
+    return table
+
+
+def load_backend(name: str) -> type[Backend]:
+    """Import the backend ``name``; an unknown name is an error listing the known ones."""
+    table = known_backends()
+    if name not in table:
+        raise DriverInitError(
+            f"unknown driver backend {name!r}; known backends: {', '.join(sorted(table))}"
+        )
+    module_name, class_name = table[name]
+    try:
+        module = importlib.import_module(module_name)
+        backend = getattr(module, class_name)
+    except (ImportError, AttributeError) as err:
+        raise DriverInitError(
+            f"driver backend {name!r} ({module_name}) cannot load: {err}"
+        ) from err
+    if not (isinstance(backend, type) and issubclass(backend, Backend)):
+        raise DriverInitError(f"driver backend {name!r}: {module_name}.{class_name} is no Backend")
+    return backend
+
+
+class DriverContext:
+    """Resources the drivers of one ``open_drivers`` call share: the world, CAN links, the peer."""
+
+    def __init__(
+        self,
+        config: Irb6Config,
+        plant_factory: PlantFactory | None = None,
+        bus_factory: BusFactory | None = None,
+    ) -> None:
+        self.config = config
+        self.period_s = 1.0 / config.runtime.rate_hz
+        self._plant_factory = plant_factory or default_plant_factory
+        self.bus_factory = bus_factory
+        self._world: SimWorld | None = None
+        self._links: dict[tuple[str, str], CanLink] = {}
+        self.peer: BusPeer | None = None
+
+    @property
+    def world_if_any(self) -> SimWorld | None:
+        """The simulated world, if a driver asked for one."""
+        return self._world
+
+    def world(self) -> SimWorld:
+        """The simulated world (created on first use)."""
+        if self._world is None:
+            self._world = SimWorld(self._plant_factory(self.config, self.period_s), self.period_s)
+        return self._world
+
+    def can_link(self, interface: str | None = None) -> CanLink:
+        """The CAN link for the configured channel, opened once and shared; starts the in-process
+        bus peer first when the configuration asks for one."""
+        from irb6_hil.drivers.can.link import CanLink
+
+        config = self.config.drivers.can
+        if interface is not None and interface != config.interface:
+            config = config.model_copy(update={"interface": interface})
+        key = (config.interface, config.channel)
+        link = self._links.get(key)
+        if link is None:
+            if config.in_process_peer and self.peer is None:
+                from irb6_hil.sim.bus_peer import BusPeer
+
+                self.peer = BusPeer(
+                    self.config, self.world(), interface=config.interface, channel=config.channel
+                ).open()
+            link = CanLink(config, self.period_s, self.bus_factory)
+            link.open()
+            self._links[key] = link
+        link.users += 1
+        return link
+
+    def release_link(self, link: CanLink) -> None:
+        """One driver is done with ``link``; the last one closes it."""
+        link.users -= 1
+        if link.users <= 0:
+            link.close()
+            self._links = {key: value for key, value in self._links.items() if value is not link}
+
+    def close(self) -> None:
+        """Close the links and the peer. Safe to call twice."""
+        for link in list(self._links.values()):
+            link.close()
+        self._links.clear()
+        peer, self.peer = self.peer, None
+        if peer is not None:
+            peer.close()
+
+
+@dataclass
+class Drivers:
+    """What the loop needs: the two drivers, and the simulated world and peer when in-process."""
+
+    force_sensor: ForceSensor
+    actuator: Actuator
+    context: DriverContext
+
+    @property
+    def world(self) -> SimWorld | None:
+        """The simulated world in this process (None on real hardware or an external peer)."""
+        return self.context.world_if_any
+
+    @property
+    def peer(self) -> BusPeer | None:
+        """The in-process bus peer, for fault injection."""
+        return self.context.peer
+
+    @property
+    def period_s(self) -> float:
+        """The nominal cycle period the drivers were opened for."""
+        return self.context.period_s
+
+    def close(self) -> None:
+        """Close the sensor, the actuator (quick stop and disable on the way out), then the rest."""
+        try:
+            self.force_sensor.close()
+        finally:
+            try:
+                self.actuator.close()
+            finally:
+                self.context.close()
+
+    def __enter__(self) -> Drivers:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def open_drivers(
+    config: Irb6Config,
+    *,
+    plant_factory: PlantFactory | None = None,
+    bus_factory: BusFactory | None = None,
+) -> Drivers:
+    """Open the configured actuator and force sensor (may block); DriverInitError on failure, with
+    everything already opened closed again."""
+    context = DriverContext(config, plant_factory, bus_factory)
+    opened: list[Actuator | ForceSensor] = []
+    try:
+        actuator = load_backend(config.drivers.actuator).actuator(context)
+        opened.append(actuator)
+        actuator.open()
+        sensor = load_backend(config.drivers.force_sensor).force_sensor(context)
+        opened.append(sensor)
+        sensor.open()
+        world = context.world_if_any
+        if world is not None and world.stepper is None:
+            raise DriverInitError(
+                f"force sensor {config.drivers.force_sensor!r} needs a simulated world that the "
+                f"actuator steps: use actuator 'sim-daq' or 'can' with in_process_peer"
+            )
+    except DriverError:
+        for driver in reversed(opened):
+            driver.close()
+        context.close()
+        raise
+    return Drivers(sensor, actuator, context)

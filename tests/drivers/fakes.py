@@ -1,0 +1,61 @@
+"""A tiny joint-space plant with JointPlant's interface, and helpers shared by the driver tests."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from irb6_hil.config import Irb6Config, load_config, validate
+from irb6_hil.drivers.world import FloatArray
+
+PAPER_FLAT = "config/paper-flat.yaml"
+
+
+class FakePlant:
+    """Five motors with a first-order velocity lag; motor 3 lowers the tool onto a spring table.
+
+    Tool height z = 0.01 m - 1e-4 m/rad x motor 3 angle; contact force Fz = k (-z) when z < 0, in the
+    sensor frame (pushing down gives +Fz on the sensor here; the sign does not matter to drivers).
+    """
+
+    def __init__(self, dt_s: float, n_axes: int = 5, tau_s: float = 0.025) -> None:
+        self.dt_s = dt_s
+        self.time_s = 0.0
+        self.motor_position_rad = np.linspace(0.5, 2.5, n_axes)
+        self.motor_velocity_rad_s = np.zeros(n_axes)
+        self._alpha = 1.0 - math.exp(-dt_s / tau_s)
+        self.stiffness_n_per_m = 2.0e4
+        self.surface_offset_m = 0.0
+        self.commands: list[FloatArray] = []
+
+    def step(self, motor_velocity_setpoints_rad_s: FloatArray) -> None:
+        command = np.asarray(motor_velocity_setpoints_rad_s, dtype=np.float64).copy()
+        self.commands.append(command)
+        self.motor_velocity_rad_s = self.motor_velocity_rad_s + self._alpha * (
+            command - self.motor_velocity_rad_s
+        )
+        self.motor_position_rad = self.motor_position_rad + self.motor_velocity_rad_s * self.dt_s
+        self.time_s += self.dt_s
+
+    @property
+    def tool_z_m(self) -> float:
+        return 0.01 - 1e-4 * float(self.motor_position_rad[2]) + self.surface_offset_m
+
+    def contact_wrench_sensor(self) -> FloatArray:
+        penetration = max(0.0, -self.tool_z_m)
+        return np.array([0.5, -0.25, self.stiffness_n_per_m * penetration, 0.01, 0.0, 0.02])
+
+
+def fake_plant_factory(config: Irb6Config, period_s: float) -> FakePlant:
+    """A plant factory for open_drivers()."""
+    return FakePlant(period_s)
+
+
+def config_with(drivers: dict[str, Any]) -> Irb6Config:
+    """The paper-flat configuration with this ``drivers`` section."""
+    base = load_config(PAPER_FLAT)
+    data = base.model_dump(mode="json")
+    data["drivers"] = drivers
+    return validate(Irb6Config, data, "test")
