@@ -52,13 +52,9 @@ class CartesianPlant:
         """Force the tool exerts on the environment now (N)."""
         return self.environment.force(self.position, self.velocity)
 
-    def measure_force(self) -> FloatArray:
-        """One sample of the force sensor (lag, noise, quantisation).
-
-        Call :meth:`true_force` first if you need it: both see the same state, and calling this
-        twice a cycle would advance the sensor model twice.
-        """
-        return self.sensor.measure(self.true_force())
+    def measure_force(self, true_force: FloatArray) -> FloatArray:
+        """One sample of the force sensor (lag, noise, quantisation) of this cycle's true force."""
+        return self.sensor.measure(true_force)
 
     def velocity_command(self, xc: FloatArray, xc_dot: FloatArray) -> FloatArray:
         """The world-coordinate position loop: xC' + Kx (xC - x)."""

@@ -23,6 +23,7 @@ class Environment:
         angle = math.radians(config.incline_deg)
         # Outward unit normal of the surface (pointing into free space).
         self.normal = np.array([0.0, -math.sin(angle), math.cos(angle)])
+        self._normal = (0.0, -math.sin(angle), math.cos(angle))
         self.height_m = config.height_m
         self.incline_rad = angle
         self.stiffness = config.stiffness_n_per_m
@@ -42,19 +43,25 @@ class Environment:
         return -float(self.normal @ relative)
 
     def force(self, position_m: FloatArray, velocity_m_per_s: FloatArray) -> FloatArray:
-        """Force the tool exerts on the environment (base frame, N)."""
-        depth = self.penetration(position_m)
+        """Force the tool exerts on the environment (base frame, N).
+
+        Plain float arithmetic: three-element numpy operations cost more than they compute.
+        """
+        _, ny, nz = self._normal
+        _, y, z = position_m.tolist()
+        depth = -(ny * y + nz * (z - self.height_m - self.offset_m))
         if depth <= 0.0:
             return np.zeros(3)
-        normal_speed_in = -float(self.normal @ velocity_m_per_s)
+        vx, vy, vz = velocity_m_per_s.tolist()
+        normal_speed = ny * vy + nz * vz
         # Unilateral: the surface pushes but never pulls, even while the tool withdraws quickly.
-        normal_force = max(self.stiffness * depth + self.damping * normal_speed_in, 0.0)
-        force = -self.normal * normal_force
-        tangential = velocity_m_per_s - (self.normal @ velocity_m_per_s) * self.normal
-        speed = float(np.linalg.norm(tangential))
+        normal_force = max(self.stiffness * depth - self.damping * normal_speed, 0.0)
+        fx, fy, fz = 0.0, -ny * normal_force, -nz * normal_force
+        tx, ty, tz = vx, vy - normal_speed * ny, vz - normal_speed * nz
+        speed = math.sqrt(tx * tx + ty * ty + tz * tz)
         if speed > 0.0 and self.mu > 0.0:
             # Coulomb friction along the sliding direction, faded linearly below a small speed so
             # that a tool at rest sees no chattering force.
-            scale = min(speed / self._v_smooth, 1.0)
-            force = force + self.mu * normal_force * scale * tangential / speed
-        return force
+            gain = self.mu * normal_force * min(speed / self._v_smooth, 1.0) / speed
+            fx, fy, fz = fx + gain * tx, fy + gain * ty, fz + gain * tz
+        return np.array((fx, fy, fz))

@@ -62,9 +62,12 @@ class JointChainPlant:
         """Force the tool exerts on the environment, base frame (N)."""
         return self.plant.contact_force_base()
 
-    def measure_force(self) -> FloatArray:
-        """The force sensor in its own frame, expressed in the base frame via FK of the encoders."""
-        in_sensor = self.plant.contact_wrench_sensor()[:3]
+    def measure_force(self, true_force: FloatArray) -> FloatArray:
+        """The force sensor in its own frame, expressed in the base frame via FK of the encoders.
+
+        ``true_force`` is this cycle's :meth:`true_force` (base frame).
+        """
+        in_sensor = self.plant.sensor_rotation.T @ true_force
         measured = self.sensor.measure(in_sensor)
         self.loop.kinematics.sensor_pose_into(
             self._measured_joints, self._sensor_position, self._sensor_rotation

@@ -113,7 +113,7 @@ def run_experiment(config: Irb6Config) -> SimTrace:
     while cycle < end_cycle:
         time_s = cycle * dt
         force_true = plant.true_force()
-        force = plant.measure_force()
+        force = plant.measure_force(force_true)
         setpoint = task.update(time_s, controller.out.engaged, controller.out.xc)
         out = controller.update(force, setpoint, dt)
         trace.time_s[cycle] = time_s
