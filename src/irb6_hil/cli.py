@@ -16,6 +16,7 @@ COMMANDS: tuple[str, ...] = (
     "irb6_hil.commands.check_config",
     "irb6_hil.commands.run",
     "irb6_hil.commands.control",
+    "irb6_hil.commands.sim_peer",
 )
 
 

@@ -1,0 +1,96 @@
+"""`irb6-hil sim-peer`: play the five CiA 402 drives, the force sensor and the plant on a CAN bus."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import signal
+import sys
+import threading
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+DEFAULT_CONFIG = Path("config/socketcan.yaml")
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``sim-peer`` subcommand."""
+    parser = subparsers.add_parser(
+        "sim-peer",
+        help="simulated CANopen drives, force sensor and plant on a CAN bus (the bus peer)",
+        description="Serve the drives (CiA 402, the EDS of drivers.can.eds_file), the CAN force "
+        "sensor and the plant on one CAN channel, so that the daemon's CAN backend runs without "
+        "hardware. Simulated time advances one period per SYNC frame. Prints 'sim-peer: ready' "
+        "once the drives have booted; stops on SIGTERM or SIGINT.",
+    )
+    parser.add_argument("--interface", default="socketcan", help="python-can interface")
+    parser.add_argument("--channel", default="vcan0", help="python-can channel")
+    parser.add_argument(
+        "--config", type=Path, default=DEFAULT_CONFIG, help=f"configuration (default {DEFAULT_CONFIG})"
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY.PATH=VALUE",
+        help="override one value (repeatable)",
+    )
+    parser.add_argument(
+        "--plant-factory",
+        default=None,
+        metavar="MODULE:CALLABLE",
+        help="callable(config, period_s) -> plant (default: the project's joint-space plant)",
+    )
+    parser.add_argument(
+        "--idle-exit-s",
+        type=float,
+        default=0.0,
+        help="exit when no SYNC came for this long after the first one (0: never)",
+    )
+    parser.set_defaults(handler=run)
+
+
+def _plant_factory(spec: str | None) -> Any:
+    from irb6_hil.drivers.world import default_plant_factory
+    from irb6_hil.errors import ConfigError
+
+    if spec is None:
+        return default_plant_factory
+    module_name, _, attribute = spec.partition(":")
+    try:
+        return getattr(importlib.import_module(module_name), attribute)
+    except (ImportError, AttributeError) as err:
+        raise ConfigError(f"--plant-factory {spec!r}: {err}") from err
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``irb6-hil sim-peer``."""
+    from irb6_hil.config import load_config
+    from irb6_hil.drivers.world import SimWorld
+    from irb6_hil.sim.bus_peer import BusPeer
+
+    config = load_config(args.config, args.overrides, check_stability=False)
+    period_s = 1.0 / config.runtime.rate_hz
+    world = SimWorld(_plant_factory(args.plant_factory)(config, period_s), period_s)
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    peer = BusPeer(config, world, interface=args.interface, channel=args.channel)
+    with peer:
+        nodes = ", ".join(str(node) for node in config.drivers.can.node_ids)
+        print(f"sim-peer: ready on {args.interface} {args.channel} (nodes {nodes})", flush=True)
+        seen = 0
+        while not stop.is_set():
+            if peer.wait_syncs(seen + 1, args.idle_exit_s or 0.5):
+                seen = peer.syncs
+            elif args.idle_exit_s and seen > 0:
+                print(f"sim-peer: no SYNC for {args.idle_exit_s} s, exiting", flush=True)
+                break
+    print(f"sim-peer: stopped after {peer.syncs} SYNCs", file=sys.stderr, flush=True)
+    return 0
