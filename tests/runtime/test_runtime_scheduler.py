@@ -111,7 +111,7 @@ def test_a_wake_later_than_a_period_runs_the_latest_slot() -> None:
     assert late.deadline_ns == T0 + 5 * P
     assert late.wake_ns - late.deadline_ns == P // 2
     assert slots[4].deadline_ns == T0 + 6 * P and not slots[4].overrun
-    assert sched.latency.max_ns == P // 2
+    assert sched.latency.max_ns == 5 * P // 2  # the full lateness, not the relabelled one
 
 
 def test_latency_and_compute_histograms_are_filled() -> None:

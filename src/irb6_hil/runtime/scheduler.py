@@ -27,7 +27,7 @@ class FixedRateScheduler:
         self.period_ns = period_ns
         self._nominal_period_s = period_ns / 1e9
         self._clock = clock
-        self.latency = TimingHistogram()  # wake - slot start
+        self.latency = TimingHistogram()  # wake - start of the slot slept for
         self.compute = TimingHistogram()  # end() - wake
         self.cycles = 0  # slots run
         self.skipped_total = 0  # slots skipped
@@ -60,13 +60,12 @@ class FixedRateScheduler:
         self._clock.sleep_until_ns(deadline)
         wake = self._clock.now_ns()
         late = wake - deadline
+        self.latency.record(late)  # against the slot slept for, as cyclictest measures it
         if late >= period:
             # woken so late that later slots have begun too: run the latest, skip the others
             missed = late // period
             deadline += missed * period
             skipped += missed
-            late -= missed * period
-        self.latency.record(late)
         prev_wake = self._prev_wake
         period_s = (wake - prev_wake) / 1e9 if prev_wake >= 0 else self._nominal_period_s
         self._prev_wake = wake
