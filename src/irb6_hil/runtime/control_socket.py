@@ -306,7 +306,7 @@ class ControlSocketServer:
         request_id = request.pop("id", None)
         name = request.pop("cmd", None)
         if name == "status":
-            self._reply(client, self._status_reply(), request_id)
+            self._send(client, self._status_line(request_id))
             return
         if name not in LOOP_COMMANDS:
             self.errors += 1
@@ -337,13 +337,14 @@ class ControlSocketServer:
             return {**request, **load_task_file(request.pop("task"))}
         return request
 
-    def _status_reply(self) -> dict[str, Any]:
+    def _status_line(self, request_id: Any) -> bytes:
+        extra = {} if request_id is None else {"id": request_id}
         for _ in range(3):
-            try:
-                return {**self._status(), "ok": True}
-            except RuntimeError:  # a snapshot dict changed while copied: try again
+            try:  # encoded here: a nested dict the loop changes meanwhile shows up as an error
+                return encode_reply({**self._status(), "ok": True, **extra})
+            except RuntimeError:  # "dictionary changed size during iteration": try again
                 continue
-        return {"ok": False, "error": "status unavailable, try again"}
+        return encode_reply({"ok": False, "error": "status unavailable, try again", **extra})
 
     def _housekeeping(self) -> None:
         now = time.monotonic_ns()
@@ -374,7 +375,10 @@ class ControlSocketServer:
     ) -> None:
         if request_id is not None:
             reply = {**reply, "id": request_id}
-        client.outbox += encode_reply(reply)
+        self._send(client, encode_reply(reply), close)
+
+    def _send(self, client: _Client, line: bytes, close: bool = False) -> None:
+        client.outbox += line
         if close:
             client.closing = True
         self._flush(client)
