@@ -1,11 +1,9 @@
 """The daemon's control socket: a Unix stream socket speaking JSON lines, served on its own thread.
 
-Requests are one JSON object per line: ``{"cmd": "status"}``, ``{"cmd": "start", "task": PATH}``,
-``{"cmd": "stop"}``, ``{"cmd": "reset"}``, ``{"cmd": "tare"}``; an optional ``"id"`` is echoed back.
-Every reply is one line, ``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``. ``status`` is
-answered on the socket thread from what the loop published last; the other commands go through the
-:class:`CommandQueue` to the loop thread. A task file is read and validated here, never on the loop.
-Garbage, over-long lines, unknown commands and clients that vanish get an error reply or are
+The wire format is in :mod:`irb6_hil.runtime.protocol`. ``status`` is answered on the socket
+thread from what the loop published last; the other commands go through the
+:class:`CommandQueue` to the loop thread. A task file is read and validated here, never on the
+loop. Garbage, over-long lines, unknown commands and clients that vanish get an error reply or are
 dropped; none of it reaches the loop thread. There is no network listener.
 """
 
@@ -25,54 +23,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import structlog
 
-from irb6_hil.config.loader import read_yaml, validate
 from irb6_hil.errors import ConfigError, ControlSocketError
 from irb6_hil.runtime.commands import CommandQueue, PendingCommand
 from irb6_hil.runtime.config import RuntimeConfig
+from irb6_hil.runtime.protocol import KNOWN_COMMANDS, LOOP_COMMANDS, encode_reply, load_task_file
 from irb6_hil.runtime.realtime import set_thread_name
-from irb6_hil.task.config import TaskConfig
-
-LOOP_COMMANDS = ("start", "stop", "reset", "tare")
-KNOWN_COMMANDS = ("status", *LOOP_COMMANDS)
 
 _log = structlog.get_logger("irb6_hil.runtime.control_socket")
 _LINGER_NS = 1_000_000_000
 _LISTEN = object()
 _WAKE = object()
-
-
-def json_default(value: Any) -> Any:
-    """Turn numpy values (and anything else odd) into plain JSON values."""
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    if isinstance(value, tuple | set | frozenset):
-        return list(value)
-    return str(value)
-
-
-def encode_reply(reply: dict[str, Any]) -> bytes:
-    """One reply line."""
-    return json.dumps(reply, default=json_default, separators=(",", ":")).encode() + b"\n"
-
-
-def load_task_file(path_text: Any) -> dict[str, Any]:
-    """Read and validate a task file: a TaskConfig mapping, or a config file with a ``task`` key."""
-    if not isinstance(path_text, str) or not path_text:
-        raise ConfigError("'task' must be a file path")
-    path = Path(path_text)
-    if not path.is_absolute():
-        raise ConfigError(
-            f"task path {path_text!r} must be absolute (the daemon's cwd is not yours)"
-        )
-    data = read_yaml(path)
-    section = data["task"] if isinstance(data.get("task"), dict) else data
-    task = validate(TaskConfig, section, str(path))
-    return {"task_path": str(path), "task_config": task}
 
 
 @dataclass(slots=True)

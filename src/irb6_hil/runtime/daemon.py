@@ -92,7 +92,7 @@ class Daemon:
         self._published: dict[str, Any] = {"state": "STARTING"}
         self._stopping = False
         self._realtime = RealtimeReport()
-        self._watchdog_sent = 0
+        self._loop_notifier: _LoopNotifier | None = None
         self._result = DaemonResult()
         self._started_ns = 0
         self._overrun_log = ThrottledEvent(
@@ -125,7 +125,7 @@ class Daemon:
             stopping=self._stopping,
             pid=os.getpid(),
             realtime=self._realtime.as_dict(),
-            watchdog_pings=self._watchdog_sent,
+            watchdog_pings=self._loop_notifier.watchdog_sent if self._loop_notifier else 0,
             commands_applied=self.commands.applied,
         )
         reply["runtime"] = runtime
@@ -221,24 +221,17 @@ class Daemon:
 
     def _loop(self) -> None:
         """The fixed-rate loop. Real-time from ``wait()`` to ``end()``."""
-        cfg, sched, cycle = self._config, self.scheduler, self._cycle
-        notifier, commands = self._notifier, self.commands
+        cfg, sched, cycle, commands = self._config, self.scheduler, self._cycle, self.commands
         per_cycle = cfg.control_socket.commands_per_cycle
         collector = SlackCollector(int(sched.period_ns * cfg.realtime.gc_min_slack_fraction))
-        duration_ns = int(self._options.duration_s * 1e9) if self._options.duration_s else 0
-        stop_timeout_ns = int(cfg.stop_timeout_s * 1e9)
-        wd_interval = notifier.watchdog_interval_ns // 2 if cfg.watchdog else 0
-        max_consecutive = cfg.overrun.max_consecutive
-        exit_when_done = self._options.exit_when_done
-        next_wd = 0
-        stop_began = 0
-        status_key: tuple[Any, Any] = ("", "")
+        notify = self._loop_notifier = _LoopNotifier(self._notifier, cfg, sched)
+        ending = _EndCheck(self, cfg, self._options)
         sched.start()
         self._started_ns = sched.start_ns
         while True:
             slot = sched.wait()
             if self._stop_reason is not None and not self._stopping:
-                stop_began = slot.wake_ns
+                ending.stop_began_ns = slot.wake_ns
                 self._begin_stop()
             cycle.step(slot)
             if slot.overrun:
@@ -250,31 +243,9 @@ class Daemon:
             commands.drain(self._apply_command, per_cycle)
             snapshot = cycle.snapshot()
             self._published = snapshot
-            key = (snapshot.get("state"), snapshot.get("phase"))
-            if key != status_key:
-                status_key = key
-                notifier.status(_status_text(key))
-            if (
-                wd_interval
-                and slot.wake_ns >= next_wd
-                and sched.consecutive_overruns < max_consecutive
-            ):
-                notifier.watchdog()
-                self._watchdog_sent += 1
-                next_wd = slot.wake_ns + wd_interval
-            if self._stopping:
-                if cycle.is_stopped():
-                    break
-                if slot.wake_ns - stop_began > stop_timeout_ns:
-                    _log.error(
-                        "daemon.stop_timeout", timeout_s=cfg.stop_timeout_s, state=cycle.state
-                    )
-                    self._result.exit_code = 1
-                    break
-            elif duration_ns and slot.wake_ns - sched.start_ns >= duration_ns:
-                self.request_stop("duration")
-            elif exit_when_done and cycle.task_done():
-                self.request_stop("task-done")
+            notify.after_cycle(slot, snapshot)
+            if ending.reached(slot):
+                break
             sched.end()
             collector.maybe_collect(sched.time_left_ns())
 
@@ -322,6 +293,84 @@ class Daemon:
             _log.error("daemon.command_failed", cmd=name, error=repr(err), exc_info=True)
             return {"ok": False, "error": f"internal error in {name}: {err!r}"}
         return {**fields, "ok": True}
+
+
+class _LoopNotifier:
+    """STATUS= on each change of state or phase; WATCHDOG=1 while deadlines are met."""
+
+    __slots__ = (
+        "_interval_ns",
+        "_max_consecutive",
+        "_next_ns",
+        "_notifier",
+        "_sched",
+        "_status",
+        "watchdog_sent",
+    )
+
+    def __init__(
+        self, notifier: SdNotifier, config: RuntimeConfig, sched: FixedRateScheduler
+    ) -> None:
+        self._notifier = notifier
+        self._sched = sched
+        self._interval_ns = notifier.watchdog_interval_ns // 2 if config.watchdog else 0
+        self._max_consecutive = config.overrun.max_consecutive
+        self._next_ns = 0
+        self._status: tuple[Any, Any] = ("", "")
+        self.watchdog_sent = 0
+
+    def after_cycle(self, slot: SlotInfo, snapshot: dict[str, Any]) -> None:
+        """Real-time: compares, and a non-blocking datagram when something is due."""
+        key = (snapshot.get("state"), snapshot.get("phase"))
+        if key != self._status:
+            self._status = key
+            self._notifier.status(_status_text(key))
+        if (
+            self._interval_ns
+            and slot.wake_ns >= self._next_ns
+            and self._sched.consecutive_overruns < self._max_consecutive
+        ):
+            self._notifier.watchdog()
+            self.watchdog_sent += 1
+            self._next_ns = slot.wake_ns + self._interval_ns
+
+
+class _EndCheck:
+    """Decides after each cycle whether to begin a stop (duration, task done) or to end the loop."""
+
+    __slots__ = (
+        "_daemon",
+        "_duration_ns",
+        "_exit_when_done",
+        "_timeout_ns",
+        "_timeout_s",
+        "stop_began_ns",
+    )
+
+    def __init__(self, daemon: Daemon, config: RuntimeConfig, options: DaemonOptions) -> None:
+        self._daemon = daemon
+        self._duration_ns = int(options.duration_s * 1e9) if options.duration_s else 0
+        self._exit_when_done = options.exit_when_done
+        self._timeout_s = config.stop_timeout_s
+        self._timeout_ns = int(config.stop_timeout_s * 1e9)
+        self.stop_began_ns = 0
+
+    def reached(self, slot: SlotInfo) -> bool:
+        """True when the loop should end now. Real-time."""
+        daemon = self._daemon
+        cycle = daemon._cycle
+        if daemon._stopping:
+            if cycle.is_stopped():
+                return True
+            if slot.wake_ns - self.stop_began_ns > self._timeout_ns:
+                _log.error("daemon.stop_timeout", timeout_s=self._timeout_s, state=cycle.state)
+                daemon._result.exit_code = 1
+                return True
+        elif self._duration_ns and slot.wake_ns - daemon.scheduler.start_ns >= self._duration_ns:
+            daemon.request_stop("duration")
+        elif self._exit_when_done and cycle.task_done():
+            daemon.request_stop("task-done")
+        return False
 
 
 def _status_text(key: tuple[Any, Any]) -> str:
