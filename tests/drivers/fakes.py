@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 from typing import Any
 
@@ -28,6 +30,7 @@ class FakePlant:
         self._alpha = 1.0 - math.exp(-dt_s / tau_s)
         self.stiffness_n_per_m = 2.0e4
         self.surface_offset_m = 0.0
+        self.extra_wrench = np.zeros(6)  # tests add loads here
         self.commands: list[FloatArray] = []
 
     def step(self, motor_velocity_setpoints_rad_s: FloatArray) -> None:
@@ -45,7 +48,8 @@ class FakePlant:
 
     def contact_wrench_sensor(self) -> FloatArray:
         penetration = max(0.0, -self.tool_z_m)
-        return np.array([0.5, -0.25, self.stiffness_n_per_m * penetration, 0.01, 0.0, 0.02])
+        contact = np.array([0.5, -0.25, self.stiffness_n_per_m * penetration, 0.01, 0.0, 0.02])
+        return contact + self.extra_wrench
 
 
 def fake_plant_factory(config: Irb6Config, period_s: float) -> FakePlant:
@@ -53,9 +57,14 @@ def fake_plant_factory(config: Irb6Config, period_s: float) -> FakePlant:
     return FakePlant(period_s)
 
 
-def config_with(drivers: dict[str, Any]) -> Irb6Config:
-    """The paper-flat configuration with this ``drivers`` section."""
-    base = load_config(PAPER_FLAT)
-    data = base.model_dump(mode="json")
+@functools.cache
+def _paper_flat() -> dict[str, Any]:
+    return load_config(PAPER_FLAT, check_stability=False).model_dump(mode="json")
+
+
+def config_with(drivers: dict[str, Any], **sections: Any) -> Irb6Config:
+    """The paper-flat configuration (read once) with this ``drivers`` section and other sections."""
+    data = copy.deepcopy(_paper_flat())
     data["drivers"] = drivers
+    data.update(sections)
     return validate(Irb6Config, data, "test")

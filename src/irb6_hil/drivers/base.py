@@ -36,7 +36,7 @@ import numpy as np
 import numpy.typing as npt
 
 from irb6_hil.drivers.config import SensorConfig
-from irb6_hil.errors import DriverError, DriverInitError, DriverIOError
+from irb6_hil.errors import DecodeError, DriverError, DriverInitError, DriverIOError
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -231,6 +231,8 @@ class ForceSensor(_Lifecycle):
         self._require_open()
         try:
             sample = self._read()
+        except DecodeError as err:
+            sample = self._failed_sample(SensorStatus.DECODE_ERROR, str(err))
         except DriverError as err:
             sample = self._failed_sample(SensorStatus.IO_ERROR, str(err))
         if not np.isfinite(sample.wrench).all():

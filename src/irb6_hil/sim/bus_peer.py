@@ -176,6 +176,7 @@ class BusPeer:
                 f"sim-peer: cannot open {self._interface} {self._channel!r}: {err}"
             ) from err
         network = canopen.Network(bus)
+        network.NOTIFIER_CYCLE = 0.05  # how long close() may wait for the receive thread
         for drive in self.drives:
             network.add_node(drive.node)
         network.subscribe(cia402.SYNC_COB_ID, self._on_sync)

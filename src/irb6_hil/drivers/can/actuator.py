@@ -275,7 +275,7 @@ class CanActuator(Actuator):
         self._controlword = controlword
         self._velocity_counts = [0] * self.n_axes
         link, config = self._link, self._config
-        deadline = time.monotonic() + config.enable_timeout_s
+        deadline = self._clock() + int(config.enable_timeout_s * 1e9)  # sim time with clock: sync
         while True:
             self._emit()
             link.wait(self._all_answered, config.feedback_timeout_s)
@@ -283,7 +283,7 @@ class CanActuator(Actuator):
                 words = list(self._statusword)
             if all(word & mask == value for word in words):
                 return
-            if time.monotonic() > deadline:
+            if self._clock() > deadline:
                 late = [
                     f"node {node} {word:#06x}"
                     for node, word in zip(self._ids, words, strict=True)

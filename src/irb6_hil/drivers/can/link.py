@@ -36,6 +36,7 @@ FaultSink = Callable[[ActuatorFault, str], None]
 BusFactory = Callable[[], can.BusABC]
 ANY_LENGTH = -1
 _RECEIVE_RETRY_S = 0.01
+_RECEIVE_POLL_S = 0.05
 
 
 def expected_cob_ids(config: CanConfig) -> dict[int, int]:
@@ -98,6 +99,7 @@ class CanLink(can.Listener):
                 f"can: cannot open {config.interface} channel {config.channel!r}: {err}"
             ) from err
         network = canopen.Network(self.bus)
+        network.NOTIFIER_CYCLE = _RECEIVE_POLL_S  # how long close() may wait for the receive thread
         listeners: list[Any] = network.listeners
         listeners.append(self)
         network.connect()
