@@ -95,7 +95,11 @@ def run_loop(rate_hz: float, seconds: float, priority: int, socket_dir: Path) ->
     sched = daemon.scheduler
     sched.latency.reset()
     sched.compute.reset()
-    cycles_before, skipped_before = sched.cycles, sched.skipped_total
+    cycles_before, skipped_before, overruns_before = (
+        sched.cycles,
+        sched.skipped_total,
+        sched.overruns,
+    )
     usage_before = resource.getrusage(resource.RUSAGE_SELF)
     wall_before = time.monotonic()
     time.sleep(seconds)
@@ -104,6 +108,7 @@ def run_loop(rate_hz: float, seconds: float, priority: int, socket_dir: Path) ->
     stats = sched.stats()
     stats["cycles"] = int(stats["cycles"]) - cycles_before  # type: ignore[call-overload]
     stats["skipped_slots"] = int(stats["skipped_slots"]) - skipped_before  # type: ignore[call-overload]
+    stats["overruns"] = int(stats["overruns"]) - overruns_before  # type: ignore[call-overload]
     realtime = daemon.status()["runtime"]["realtime"]
     daemon.request_stop("benchmark")
     runner.join(30.0)
@@ -231,9 +236,10 @@ def write_results(
             f"{loop.stats['cycles']}, {loop.stats['skipped_slots']}",
         ),
         _row(
-            f"{fast.rate_hz:g} Hz for {fast.seconds:.0f} s: skipped slots (cycles)",
-            f"{fast.stats['skipped_slots']} ({fast.stats['cycles']})",
-            "0",
+            f"{fast.rate_hz:g} Hz for {fast.seconds:.0f} s: skipped slots, in overrun events "
+            "(cycles run)",
+            f"{fast.stats['skipped_slots']}, in {fast.stats['overruns']} ({fast.stats['cycles']})",
+            "0 skipped",
             _ok(fast.stats["skipped_slots"] == 0),
         ),
         _row(
@@ -246,7 +252,7 @@ def write_results(
     if fast_cyclic is not None:
         rows.append(
             _row(
-                "cyclictest at 1 kHz alongside: wake-ups >= 1 period late, p99 / max",
+                "cyclictest at 1 kHz alongside: wake-ups >= 1 period late (events), p99 / max",
                 f"{fast_cyclic.late_by_a_period} of {fast_cyclic.cycles}, "
                 f"{fast_cyclic.p99_us:.0f} / {fast_cyclic.max_us:.0f} us",
                 "",
