@@ -315,8 +315,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--priority", type=int, default=80)
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--no-cyclictest", action="store_true")
+    parser.add_argument("--seconds", type=float, help="override the 120 Hz run's length")
+    parser.add_argument("--fast-seconds", type=float, help="override the 1 kHz run's length")
     args = parser.parse_args(argv)
     seconds, fast_seconds = (5.0, 2.0) if args.quick else (60.0, 10.0)
+    seconds = args.seconds or seconds
+    fast_seconds = args.fast_seconds or fast_seconds
     rate = 120.0
     period_us = round(1e6 / rate)
     use_cyclictest = not args.no_cyclictest and shutil.which("cyclictest") is not None

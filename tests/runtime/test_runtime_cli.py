@@ -165,3 +165,18 @@ def test_control_commands_print_readable_answers_and_exit_codes(  # type: ignore
         assert "skipped slots" in capsys.readouterr().out
     assert main(["status", "--socket", str(tmp_path / "gone.sock")]) == 2
     assert "is the daemon running" in capsys.readouterr().err
+
+
+def test_benchmark_smoke_run_writes_a_results_table(tmp_path: Path) -> None:
+    """benchmarks/bench_runtime.py runs end to end (very short, no cyclictest) and writes its
+    table; the numbers themselves are for `make bench`, not asserted here."""
+    sys.path.insert(0, str(REPO))
+    try:
+        from benchmarks import bench_runtime
+    finally:
+        sys.path.remove(str(REPO))
+    out = tmp_path / "results.md"
+    argv = ["--no-cyclictest", "--seconds", "0.3", "--fast-seconds", "0.3", "--out", str(out)]
+    assert bench_runtime.main(argv) == 0
+    text = out.read_text()
+    assert "per-cycle compute p50 / p99 / max" in text and "1000 Hz for" in text
