@@ -130,6 +130,7 @@ class BusPeer:
         interface: str | None = None,
         channel: str | None = None,
         bus: can.BusABC | None = None,
+        node_ids: tuple[int, ...] | None = None,
     ) -> None:
         can_config = config.drivers.can
         self._interface = interface or can_config.interface
@@ -142,7 +143,11 @@ class BusPeer:
         counts_per_rev = can_config.counts_per_rev or config.robot.motors.encoder_counts_per_rev
         self._counts_per_rad = counts_per_rev / (2.0 * math.pi)
         eds = str(can_config.eds_path())
-        self.drives = [PeerDrive(node_id, eds) for node_id in can_config.node_ids]
+        ids = can_config.node_ids if node_ids is None else node_ids
+        motors = len(np.asarray(world.plant.motor_position_rad))
+        if len(ids) != motors:
+            raise DriverInitError(f"sim-peer: {len(ids)} drive node ids for {motors} motors")
+        self.drives = [PeerDrive(node_id, eds) for node_id in ids]
         sensor = config.drivers.sensor
         self._sensor_ids = (can_config.sensor.force_id, can_config.sensor.moment_id)
         self._counts_per_unit = 16384.0 / np.asarray(sensor.full_scale, dtype=np.float64)

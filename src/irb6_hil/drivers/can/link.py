@@ -61,6 +61,7 @@ class _Route:
 
     length: int
     handler: Handler | None = None
+    on_bad: Callable[[str], None] | None = None  # a malformed frame; None: the actuator's fault
     pending: tuple[bytearray, int] | None = None  # a frame that came before its handler
 
 
@@ -75,6 +76,7 @@ class CanLink(can.Listener):
         self.network: canopen.Network | None = None
         self.cond = threading.Condition()
         self.sync_count = 0
+        self.sync_sent = False  # the last SYNC left this node: answers may come
         self._table = {cob: _Route(length) for cob, length in expected_cob_ids(config).items()}
         self._sync = can.Message(arbitration_id=cia402.SYNC_COB_ID, data=b"", is_extended_id=False)
         self._sync_clock = config.clock == "sync"
@@ -120,7 +122,12 @@ class CanLink(can.Listener):
             return self.sync_count * self.period_ns
         return time.monotonic_ns()
 
-    def attach(self, cob_id: int, handler: Handler | None) -> None:
+    def attach(
+        self,
+        cob_id: int,
+        handler: Handler | None,
+        on_bad: Callable[[str], None] | None = None,
+    ) -> None:
         """Route frames of an expected COB-ID to ``handler`` (called in the receive thread).
 
         A frame of this COB-ID that answered the current SYNC before the handler existed is handed
@@ -128,7 +135,7 @@ class CanLink(can.Listener):
         """
         with self.cond:
             route = self._table[cob_id]
-            route.handler = handler
+            route.handler, route.on_bad = handler, on_bad
             pending, route.pending = route.pending, None
         if handler is not None and pending is not None and pending[1] == self.sync_count:
             handler(pending[0])
@@ -166,10 +173,7 @@ class CanLink(can.Listener):
             return
         length, handler = route.length, route.handler
         if length != ANY_LENGTH and len(msg.data) != length:
-            self.fault(
-                ActuatorFault.BAD_FRAME,
-                f"COB-ID {msg.arbitration_id:#05x}: {len(msg.data)} bytes, expected {length}",
-            )
+            self._bad(route, f"COB-ID {msg.arbitration_id:#05x}: {len(msg.data)} bytes, not {length}")
             return
         if handler is None:
             route.pending = (msg.data, self.sync_count)
@@ -177,7 +181,13 @@ class CanLink(can.Listener):
         try:
             handler(msg.data)
         except DecodeError as err:
-            self.fault(ActuatorFault.BAD_FRAME, f"COB-ID {msg.arbitration_id:#05x}: {err}")
+            self._bad(route, f"COB-ID {msg.arbitration_id:#05x}: {err}")
+
+    def _bad(self, route: _Route, reason: str) -> None:
+        if route.on_bad is not None:
+            route.on_bad(reason)
+        else:
+            self.fault(ActuatorFault.BAD_FRAME, reason)
 
     def _on_error_frame(self, msg: can.Message) -> None:
         bus_off, description = frames.decode_error_frame(msg.arbitration_id, msg.data)
@@ -215,9 +225,10 @@ class CanLink(can.Listener):
         """One SYNC: the cycle's tick. TPDOs that arrive from now on answer this SYNC."""
         with self.cond:
             self.sync_count += 1
-        self.send(self._sync)
+        self.sync_sent = self.send(self._sync)
 
     def wait(self, done: Callable[[], bool], timeout_s: float) -> bool:
-        """Wait (bounded) until ``done()`` holds; handlers notify after every update."""
+        """Wait (bounded) until ``done()`` holds; handlers notify after every update. Does not wait
+        when the last SYNC could not be sent (no answer can come)."""
         with self.cond:
-            return self.cond.wait_for(done, timeout_s)
+            return self.cond.wait_for(done, timeout_s if self.sync_sent else 0.0)

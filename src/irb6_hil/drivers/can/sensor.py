@@ -48,6 +48,7 @@ class CanForceSensor(ForceSensor):
         self._frame_sync = [-1, -1]
         self._seen_counters = [-1, -1]
         self._unchanged = 0
+        self._bad_frame = ""
 
     @property
     def _link(self) -> CanLink:
@@ -61,8 +62,8 @@ class CanForceSensor(ForceSensor):
 
     def _open(self) -> None:
         link = self._link_or_none = self._acquire()
-        link.attach(self._ids[0], lambda data: self._on_frame(link, 0, data))
-        link.attach(self._ids[1], lambda data: self._on_frame(link, 1, data))
+        link.attach(self._ids[0], lambda data: self._on_frame(link, 0, data), self._on_bad)
+        link.attach(self._ids[1], lambda data: self._on_frame(link, 1, data), self._on_bad)
 
     def _close(self) -> None:
         link, self._link_or_none = self._link_or_none, None
@@ -79,6 +80,9 @@ class CanForceSensor(ForceSensor):
             self._counters[which] = counter
             self._frame_sync[which] = link.sync_count
             link.cond.notify_all()
+
+    def _on_bad(self, reason: str) -> None:
+        self._bad_frame = reason  # reported with the next sample
 
     def _answered(self) -> bool:
         count = self._link.sync_count
@@ -108,6 +112,10 @@ class CanForceSensor(ForceSensor):
         if self._unchanged >= self._stale_after:
             status |= SensorStatus.STALE
             reason = reason or _STALE
+        if self._bad_frame:
+            status |= SensorStatus.DECODE_ERROR
+            reason = reason or self._bad_frame
+            self._bad_frame = ""
         if self._link.bus_fault:
             status |= SensorStatus.IO_ERROR
             reason = reason or self._link.bus_fault
