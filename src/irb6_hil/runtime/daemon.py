@@ -88,7 +88,6 @@ class Daemon:
         self._server: ControlSocketServer | None = None
         self._stop_reason: str | None = None  # set from any thread; the loop acts on it
         self._ready = threading.Event()
-        self._finished = threading.Event()
         self._published: dict[str, Any] = {"state": "STARTING"}
         self._stopping = False
         self._realtime = RealtimeReport()
@@ -202,7 +201,6 @@ class Daemon:
         self._close_cycle()
         self._result.stats = self.scheduler.stats()
         self._overrun_log.flush()
-        self._finished.set()
         _log.info(
             "daemon.stopped",
             reason=self._result.reason,
