@@ -1,9 +1,42 @@
-"""Recorder section of the configuration (issue 5 fills this in)."""
+"""Recorder section of the configuration."""
 
 from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
 
 from irb6_hil.config.base import Section
 
 
 class RecordConfig(Section):
-    """Where and how the MCAP flight recorder writes."""
+    """Where and how the MCAP flight recorder writes.
+
+    Files go to ``directory/<run>/<file_prefix>-0001.mcap``, ``-0002`` ... where ``<run>`` is the
+    start time (UTC, ``YYYYmmdd-HHMMSS``) unless ``per_run_directory`` is false.
+    """
+
+    enabled: bool = True
+    directory: str = Field(default="logs", min_length=1, description="base directory of the logs")
+    per_run_directory: bool = True
+    file_prefix: str = Field(default="run", min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    queue_cycles: int = Field(
+        default=1200,
+        ge=1,
+        le=1_000_000,
+        description="cycles the writer thread may fall behind; at least 10 s of the loop rate",
+    )
+    flush_interval_s: float = Field(
+        default=0.5, gt=0.0, le=1.0, description="close the current chunk and flush this often"
+    )
+    fsync: bool = Field(default=True, description="fsync the file after every flush")
+    max_file_mb: float = Field(default=512.0, gt=0.0, description="rotate past this size")
+    max_file_s: float = Field(default=3600.0, gt=0.0, description="rotate past this log duration")
+    on_loss: Literal["continue", "stop"] = Field(
+        default="continue",
+        description="when cycles are lost (full queue, disk error): keep controlling, or request "
+        "a category 2 stop through Recorder.loss_trip_requested",
+    )
+    retry_interval_s: float = Field(
+        default=1.0, gt=0.0, le=60.0, description="after a write error, try a new file this often"
+    )

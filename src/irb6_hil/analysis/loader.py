@@ -1,0 +1,247 @@
+"""Load a recorder log into numpy arrays: one file, a rotated set, or a truncated file.
+
+``load_log(path_or_paths) -> RunLog``; ``run.channels["/irb6/controller"]["kp"]`` is an (n, 3)
+array, ``run.channels[topic]["t"]`` the time in seconds since the run's first cycle (from the MCAP
+log time, which is the loop clock), ``run.events`` the foxglove.Log events, ``run.gaps`` the lost
+cycles.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from irb6_hil.record.decode import loads
+from irb6_hil.record.mcap_scan import FileScan, LogFormatError, scan_file
+from irb6_hil.record.signals import (
+    CHANNEL_CLAMPS_KEY,
+    CHANNELS,
+    COMMAND,
+    CYCLE_TOPICS,
+    EVENTS,
+    GAP,
+    META_CONFIG,
+    META_RUN,
+    NAMESPACE,
+    TIMING,
+)
+
+PathLike = str | os.PathLike[str]
+Columns = dict[str, npt.NDArray[Any]]
+
+__all__ = ["Gap", "LogEvent", "LogFormatError", "RunLog", "load_log", "log_files"]
+
+
+@dataclass(frozen=True, slots=True)
+class LogEvent:
+    """One foxglove.Log event (trip, state change, operator command)."""
+
+    t: float
+    log_time_ns: int
+    level: int
+    message: str
+    name: str
+    file: str = ""
+    line: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Gap:
+    """Cycles the recorder reported lost."""
+
+    t: float
+    log_time_ns: int
+    lost: int
+    first_cycle: int
+    last_cycle: int
+    reason: str
+
+
+@dataclass
+class RunLog:
+    """A loaded run. ``channels[topic][key]`` arrays have one row per message of that channel."""
+
+    files: list[Path]
+    channels: dict[str, Columns]
+    events: list[LogEvent] = field(default_factory=list)
+    gaps: list[Gap] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    attachments: list[tuple[str, str, bytes]] = field(default_factory=list)  # name, type, data
+    channel_metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    truncated: bool = False  # some file had no footer (killed writer) or ended mid-record
+    t0_ns: int = 0
+
+    @property
+    def cycles(self) -> int:
+        """Cycles in the log (messages on the timing channel)."""
+        timing = self.channels.get(TIMING)
+        return int(timing["log_time_ns"].size) if timing else 0
+
+    def config(self) -> dict[str, Any] | None:
+        """The resolved configuration the run used, if it was recorded."""
+        text = self.metadata.get(META_CONFIG, {}).get("json")
+        return json.loads(text) if text else None
+
+    def clamp_names(self) -> tuple[str, ...]:
+        """Clamp names behind the bits of ``channels[COMMAND]["clamps"]``."""
+        text = self.channel_metadata.get(COMMAND, {}).get(CHANNEL_CLAMPS_KEY, "[]")
+        return tuple(json.loads(text))
+
+    def table(self, topics: Sequence[str] | None = None) -> Columns:
+        """A wide per-cycle table: flat 1-D columns ``sensor.wrench.fz``, ``timing.cycle``, ...
+
+        Channels are aligned on the log time; a cycle missing from any channel is left out.
+        """
+        topics = [t for t in (topics or CYCLE_TOPICS) if t in self.channels]
+        if not topics:
+            return {}
+        stamps = [self.channels[t]["log_time_ns"] for t in topics]
+        common = stamps[0]
+        for stamp in stamps[1:]:
+            if stamp.shape != common.shape or not np.array_equal(stamp, common):
+                common = np.intersect1d(common, stamp)
+        out: Columns = {"log_time_ns": common, "t": (common - self.t0_ns) * 1e-9}
+        for topic, stamp in zip(topics, stamps, strict=True):
+            take = None if stamp.shape == common.shape else np.searchsorted(stamp, common)
+            for name, column in flat_columns(topic, self.channels[topic]).items():
+                out[name] = column if take is None else column[take]
+        return out
+
+    def to_dataframe(self, topics: Sequence[str] | None = None) -> Any:
+        """The wide table as a pandas DataFrame (needs pandas)."""
+        try:
+            pandas = importlib.import_module("pandas")
+        except ImportError as err:
+            raise ImportError("to_dataframe needs pandas: pip install pandas") from err
+        return pandas.DataFrame(self.table(topics))
+
+
+def short_name(topic: str) -> str:
+    """``/irb6/sensor`` -> ``sensor``."""
+    return topic.removeprefix(NAMESPACE + "/").strip("/").replace("/", ".")
+
+
+def components(topic: str, key: str, count: int) -> tuple[str, ...]:
+    """Element names of an array field for table columns."""
+    for channel in CHANNELS:
+        if channel.topic != topic:
+            continue
+        for spec in channel.fields:
+            if spec.key == key and len(spec.components) == count:
+                return spec.components
+            if spec.key == key and spec.size in ("motors", "joints"):
+                prefix = "m" if spec.size == "motors" else "j"
+                return tuple(f"{prefix}{i + 1}" for i in range(count))
+    return tuple(str(i) for i in range(count))
+
+
+def flat_columns(topic: str, columns: Columns) -> Columns:
+    """One channel's columns flattened to 1-D, named ``<short topic>.<key>[.<component>]``."""
+    base = short_name(topic)
+    out: Columns = {}
+    for key, column in columns.items():
+        if key in ("t", "log_time_ns"):
+            continue
+        if column.ndim == 1:
+            out[f"{base}.{key}"] = column
+            continue
+        for j, name in enumerate(components(topic, key, column.shape[1])):
+            out[f"{base}.{key}.{name}"] = column[:, j]
+    return out
+
+
+def log_files(paths: PathLike | Sequence[PathLike]) -> list[Path]:
+    """The MCAP files of a run: a file, a directory of a rotated set, or a list of either."""
+    items = [paths] if isinstance(paths, (str, os.PathLike)) else list(paths)
+    files: list[Path] = []
+    for item in items:
+        path = Path(item)
+        if path.is_dir():
+            found = sorted(path.glob("*.mcap"))
+            if not found:
+                raise LogFormatError(f"{path}: no .mcap files in this directory")
+            files += found
+        elif path.exists():
+            files.append(path)
+        else:
+            raise LogFormatError(f"{path}: no such file or directory")
+    if not files:
+        raise LogFormatError("no log files given")
+    return files
+
+
+def _run_metadata(scan: FileScan) -> dict[str, dict[str, str]]:
+    return {m.name: dict(m.metadata) for m in scan.metadata}
+
+
+def _order(scans: list[FileScan]) -> list[FileScan]:
+    def key(scan: FileScan) -> tuple[int, str]:
+        index = _run_metadata(scan).get(META_RUN, {}).get("file_index", "")
+        return (int(index) if index.isdigit() else 1 << 30, scan.path.name)
+
+    ordered = sorted(scans, key=key)
+    run_ids = {_run_metadata(s).get(META_RUN, {}).get("run_id") for s in ordered}
+    if len(run_ids) > 1:
+        raise LogFormatError(f"files from different runs: {sorted(str(r) for r in run_ids)}")
+    return ordered
+
+
+def _concat(parts: list[npt.NDArray[Any]]) -> npt.NDArray[Any]:
+    return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
+def load_log(
+    paths: PathLike | Sequence[PathLike], validate_crcs: bool = False, threads: int | None = None
+) -> RunLog:
+    """Load a run (see :func:`log_files`). Truncated files load up to their last complete chunk."""
+    files = log_files(paths)
+    workers = threads or min(4, os.cpu_count() or 1)
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        scans = _order([scan_file(p, pool, validate_crcs) for p in files])
+    channels: dict[str, Columns] = {}
+    pieces: dict[str, list[Columns]] = {}
+    for scan in scans:
+        for topic, segments in scan.segments.items():
+            pieces.setdefault(topic, []).extend(segments)
+    for topic, segments in pieces.items():
+        keys = segments[0].keys()
+        channels[topic] = {k: _concat([s[k] for s in segments]) for k in keys}
+    starts = [c["log_time_ns"][0] for c in channels.values() if c["log_time_ns"].size]
+    t0 = int(channels[TIMING]["log_time_ns"][0]) if channels.get(TIMING, {}).get(
+        "log_time_ns", np.zeros(0)).size else int(min(starts, default=0))  # fmt: skip
+    for columns in channels.values():
+        columns["t"] = (columns["log_time_ns"] - t0) * 1e-9
+    run = RunLog(
+        files=[s.path for s in scans],
+        channels=channels,
+        metadata=_run_metadata(scans[0]) if scans else {},
+        attachments=[(a.name, a.media_type, a.data) for a in scans[0].attachments],
+        truncated=any(not s.complete for s in scans),
+        t0_ns=t0,
+    )
+    for scan in scans:
+        run.channel_metadata.update(scan.channel_metadata)
+        _sparse(run, scan)
+    return run
+
+
+def _sparse(run: RunLog, scan: FileScan) -> None:
+    for log_time, data in scan.sparse.get(EVENTS, []):
+        d = loads(data)
+        run.events.append(LogEvent((log_time - run.t0_ns) * 1e-9, log_time, int(d.get("level", 0)),
+                                   str(d.get("message", "")), str(d.get("name", "")),
+                                   str(d.get("file", "")), int(d.get("line", 0))))  # fmt: skip
+    for log_time, data in scan.sparse.get(GAP, []):
+        d = loads(data)
+        t = (log_time - run.t0_ns) * 1e-9
+        first, last = int(d["first_cycle"]), int(d["last_cycle"])
+        run.gaps.append(Gap(t, log_time, int(d["lost"]), first, last, str(d["reason"])))

@@ -1,0 +1,197 @@
+"""Vectorised decoding of fixed-width messages (see ``record.codec``) with numpy.
+
+A regular message holds numbers as right-aligned ASCII in fixed slots. For all messages of a run at
+once, the parser gathers each group of up to eight digit characters of every value as one unaligned
+little-endian word (the decimal point lies between groups), combines the digits of a word with three
+multiply-and-mask steps (SWAR), and divides by the power of ten of the decimals. The result is the
+correctly rounded double of the printed decimal: the value a JSON parser returns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from irb6_hil.record.codec import ChannelLayout, FieldLayout
+
+try:
+    import orjson
+
+    loads: Callable[[bytes], Any] = orjson.loads
+except ImportError:  # pragma: no cover - exercised only where orjson is missing
+    import json
+
+    loads = json.loads
+
+U8 = npt.NDArray[np.uint8]
+Buffer = bytes | bytearray | memoryview
+_U = np.uint64
+_ONES = _U(0x0101010101010101)
+_LOW_NIBBLES = _U(0x0F0F0F0F0F0F0F0F)
+_ALL = 0xFFFFFFFFFFFFFFFF
+BLOCK_ROWS = 2048  # rows decoded per step
+
+
+def _words(digits: int) -> list[tuple[int, int]]:
+    """Split ``digits`` characters, counted from the right, into words: (end offset, length)."""
+    out = []
+    end = digits
+    while end > 0:
+        length = min(8, end)
+        out.append((end, length))
+        end -= length
+    return out
+
+
+def _groups(kind: str, width: int, decimals: int) -> list[tuple[int, int, bool]]:
+    """(end in the value, length, may hold a sign) of each digit group, least significant first."""
+    if kind == "f":  # the fraction, then the integer part; the point is skipped
+        point = width - decimals - 1
+        fraction = [(point + 1 + e, n, False) for e, n in _words(decimals)]
+        return fraction + [(e, n, True) for e, n in _words(point)]
+    return [(e, n, True) for e, n in _words(width)]
+
+
+def parse_numbers(
+    window: npt.NDArray[np.void], starts: npt.NDArray[np.intp], kind: str, width: int, decimals: int
+) -> npt.NDArray[Any]:
+    """Parse values of one format at columns ``starts`` of every row; float64 or int64 (n, m).
+
+    ``window[r, c]`` holds the eight bytes that end just before byte ``c`` of message ``r``'s data:
+    a digit group of up to eight characters ending at ``c`` is one unaligned little-endian word,
+    gathered for all rows and values at once; the bytes before the group are masked off.
+    """
+    n, m = window.shape[0], starts.size
+    total = np.zeros((n, m), dtype=np.uint64)
+    negative = np.zeros((n, m), dtype=bool)
+    scale = 1
+    for group_end, length, signed in _groups(kind, width, decimals):
+        words = window[:, starts + group_end].view("<u8")
+        if length < 8:
+            np.bitwise_and(words, _U((_ALL << (8 * (8 - length))) & _ALL), out=words)
+        value, sign = _swar(words, signed)
+        if sign is not None:
+            negative |= sign
+        if scale != 1:
+            value *= _U(scale)
+        total += value
+        scale *= 10**length
+    if kind == "i":
+        result_i = total.view(np.int64)
+        np.negative(result_i, out=result_i, where=negative)
+        return result_i
+    result = total.astype(np.float64)
+    result /= float(10**decimals)
+    np.negative(result, out=result, where=negative)
+    return result
+
+
+def _swar(
+    word: npt.NDArray[np.uint64], signed: bool
+) -> tuple[npt.NDArray[np.uint64], npt.NDArray[np.bool_] | None]:
+    """Each 8-byte little-endian word of right-aligned ASCII digits as an integer; and its sign.
+
+    Slot bytes are digits (0x30-0x39), spaces (0x20) or a '-' (0x2D); masked-off bytes are 0.
+    The low nibble is the digit for digits and 0 for spaces; '-' (low nibble 13) is the only byte
+    with bit 0 set and bit 4 clear, so it is found and its nibble removed.
+    """
+    a = np.bitwise_and(word, _LOW_NIBBLES)
+    negative = None
+    if signed:
+        b = np.right_shift(word, _U(4))
+        np.invert(b, out=b)
+        np.bitwise_and(b, word, out=b)
+        np.bitwise_and(b, _ONES, out=b)  # 1 in the byte holding '-'
+        negative = b != 0
+        np.multiply(b, _U(13), out=b)
+        np.subtract(a, b, out=a)
+    else:
+        b = np.empty_like(a)
+    for shift, factor, mask in (
+        (8, 10, 0x00FF00FF00FF00FF),
+        (16, 100, 0x0000FFFF0000FFFF),
+        (32, 10000, 0x00000000FFFFFFFF),
+    ):
+        np.right_shift(a, _U(shift), out=b)
+        np.multiply(a, _U(factor), out=a)
+        np.add(a, b, out=a)
+        np.bitwise_and(a, _U(mask), out=a)
+    return a, negative
+
+
+def parse_strings(values: U8) -> npt.NDArray[np.object_]:
+    """Quoted, space-padded names of shape (n, slot) into an object array of str."""
+    n, slot = values.shape
+    packed = np.ascontiguousarray(values).view(f"S{slot}").reshape(n)
+    uniques, inverse = np.unique(packed, return_inverse=True)
+    names = np.array([u.strip()[1:-1].decode() for u in uniques] + [""], dtype=object)
+    return names[inverse.reshape(n)] if n else names[:0]
+
+
+def decode_block(
+    buf: Buffer, first: int, n: int, row_stride: int, layout: ChannelLayout
+) -> dict[str, npt.NDArray[Any]]:
+    """Decode ``n`` regular messages of ``layout`` whose data start at ``first + i * row_stride``.
+
+    Values of the same format are parsed together; rows go in blocks so temporaries stay in cache.
+    """
+    if n == 0:
+        return decode_json([], layout)
+    if first < 8:
+        raise ValueError("regular messages must start at least 8 bytes into the buffer")
+    classes: dict[tuple[str, int, int], list[FieldLayout]] = {}
+    for f in layout.fields:
+        if f.kind != "s":
+            classes.setdefault((f.kind, f.width, f.decimals), []).append(f)
+    window = np.ndarray(
+        (n, layout.length), dtype="V8", buffer=buf, offset=first - 8, strides=(row_stride, 1)
+    )
+    out: dict[str, npt.NDArray[Any]] = {}
+    for (kind, width, decimals), members in classes.items():
+        starts = np.concatenate([f.offset + np.arange(f.count) * f.stride for f in members])
+        values = np.empty((n, starts.size), dtype=np.float64 if kind == "f" else np.int64)
+        for r0 in range(0, n, BLOCK_ROWS):
+            block = window[r0 : r0 + BLOCK_ROWS]
+            values[r0 : r0 + block.shape[0]] = parse_numbers(block, starts, kind, width, decimals)
+        column = 0
+        for f in members:
+            part = values[:, column : column + f.count]
+            out[f.key] = part[:, 0].copy() if f.scalar else np.ascontiguousarray(part)
+            column += f.count
+    for f in layout.fields:
+        if f.kind == "s":
+            view = np.ndarray(
+                (n, f.slot), dtype=np.uint8, buffer=buf, offset=first + f.offset,
+                strides=(row_stride, 1),
+            )  # fmt: skip
+            out[f.key] = parse_strings(view)
+    return {f.key: out[f.key] for f in layout.fields}
+
+
+def decode_json(messages: list[bytes], layout: ChannelLayout) -> dict[str, npt.NDArray[Any]]:
+    """Decode messages one by one with a JSON parser (irregular ones, or any); null becomes NaN."""
+    decoded = [loads(m) for m in messages]
+    out: dict[str, npt.NDArray[Any]] = {}
+    n = len(decoded)
+    for f in layout.fields:
+        column = [d.get(f.key) for d in decoded]
+        if f.kind == "s":
+            out[f.key] = np.array([str(v) if v is not None else "" for v in column], dtype=object)
+            continue
+        shape = (n,) if f.scalar else (n, f.count)
+        if f.kind == "i":
+            arr_i = np.zeros(shape, dtype=np.int64)
+            for r, v in enumerate(column):
+                arr_i[r] = v if v is not None else 0
+            out[f.key] = arr_i
+        else:
+            arr_f = np.full(shape, np.nan)
+            for r, v in enumerate(column):
+                if v is None:
+                    continue
+                arr_f[r] = [np.nan if x is None else x for x in v] if not f.scalar else v
+            out[f.key] = arr_f
+    return out

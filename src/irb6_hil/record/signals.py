@@ -1,0 +1,224 @@
+"""Every recorded channel and field in one place: topic names, units, and the fixed-width number
+formats.
+
+A per-cycle message is JSON (so Foxglove opens the file) written in a fixed layout: the keys in a
+fixed order, every number right-aligned in a field of fixed width (JSON allows the padding spaces),
+floats with a fixed number of decimals. All regular messages of a channel therefore have the same
+length, which lets the loader decode a whole run with vectorised numpy instead of parsing JSON
+message by message. A value that does not fit its field (out of range, NaN, infinity) makes that one
+message "irregular": it is written as ordinary compact JSON (NaN and infinity as null) and decoded
+the slow way.
+
+Resolutions are chosen from the physics, not from float64: forces to 1e-7 N so that metrics printed
+to 1e-3 N from a log match the simulator's (see ``analysis.metrics``), positions to 0.1 um, motor
+angles to 1e-6 rad. Replay inputs are logged exactly as integers (sensor counts, encoder counts,
+clock times in ns); the command sent to the drives is checked bit for bit through ``digest``, a
+CRC-32 of its float64 bytes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+NAMESPACE = "/irb6"
+
+# Per-cycle channels, one message each per cycle, written in this order.
+SENSOR = f"{NAMESPACE}/sensor"
+MOTORS = f"{NAMESPACE}/motors"
+JOINTS = f"{NAMESPACE}/joints"
+CARTESIAN = f"{NAMESPACE}/cartesian"
+CONTROLLER = f"{NAMESPACE}/controller"
+SETPOINT = f"{NAMESPACE}/setpoint"
+COMMAND = f"{NAMESPACE}/command"
+TIMING = f"{NAMESPACE}/timing"
+SUPERVISOR = f"{NAMESPACE}/supervisor"
+
+# Sparse channels.
+EVENTS = f"{NAMESPACE}/events"  # foxglove.Log: trips, state changes, operator commands
+GAP = f"{NAMESPACE}/gap"  # cycles the recorder lost (full queue, disk error)
+
+# MCAP metadata record names and keys.
+META_RUN = "irb6-hil"  # version, run id, file index, layout, rate
+META_CONFIG = "config"  # the resolved configuration as JSON under key "json"
+CHANNEL_LAYOUT_KEY = "irb6.layout"  # channel metadata: the fixed-width layout of its messages
+CHANNEL_SLOT_KEY = "irb6.cycle_slot"  # channel metadata: position within a cycle's messages
+CHANNEL_CLAMPS_KEY = "irb6.clamp_bits"  # command channel metadata: bit i -> clamp name
+LAYOUT_VERSION = "1"
+
+MESSAGE_ENCODING = "json"
+SCHEMA_ENCODING = "jsonschema"
+
+Kind = Literal["f", "i", "s"]  # float with fixed decimals, integer, short string
+Size = int | Literal["motors", "joints"] | None  # None: a scalar
+
+WRENCH = ("fx", "fy", "fz", "tx", "ty", "tz")
+XYZ = ("x", "y", "z")
+
+
+@dataclass(frozen=True, slots=True)
+class FieldSpec:
+    """One JSON field of a per-cycle message and the CycleRecord attribute it comes from."""
+
+    key: str
+    attr: str
+    kind: Kind
+    size: Size
+    width: int  # characters of one value (strings: characters of the name, without quotes)
+    decimals: int = 0
+    unit: str = ""
+    description: str = ""
+    components: tuple[str, ...] = ()  # element names for export columns; default 0, 1, ...
+    digest_of: str | None = None  # integer CRC-32 of this attribute's float64 bytes
+
+
+@dataclass(frozen=True, slots=True)
+class ChannelSpec:
+    """A per-cycle channel: topic, schema name and its fields."""
+
+    topic: str
+    schema_name: str
+    description: str
+    fields: tuple[FieldSpec, ...]
+
+
+def _f(  # noqa: PLR0917 - a compact row of the table below
+    key: str,
+    attr: str,
+    size: Size,
+    width: int,
+    decimals: int,
+    unit: str,
+    text: str,
+    components: tuple[str, ...] = (),
+) -> FieldSpec:
+    return FieldSpec(key, attr, "f", size, width, decimals, unit, text, components)
+
+
+def _i(  # noqa: PLR0917 - a compact row of the table below
+    key: str,
+    attr: str,
+    size: Size,
+    width: int,
+    unit: str,
+    text: str,
+    components: tuple[str, ...] = (),
+) -> FieldSpec:
+    return FieldSpec(key, attr, "i", size, width, 0, unit, text, components)
+
+
+N, NS, M, MS, RAD, RADS = "N", "ns", "m", "m/s", "rad", "rad/s"
+
+# fmt: off
+CHANNELS: tuple[ChannelSpec, ...] = (
+    ChannelSpec(SENSOR, "irb6.Sensor", "Force/torque sensor sample of this cycle", (
+        _f("wrench", "sensor_wrench", 6, 9, 4, "N, N m",
+           "filtered wrench in the base frame (forces then torques)", WRENCH),
+        _i("counts", "sensor_counts", 6, 7, "counts", "raw sensor counts (replay input)", WRENCH),
+        _i("fresh", "sensor_fresh", None, 1, "bool", "1 if a new sample arrived this cycle"),
+        _i("status", "sensor_status", None, 10, "bits", "sensor status/error bits"),
+    )),
+    ChannelSpec(MOTORS, "irb6.Motors", "Motor state read from the drives", (
+        _f("position", "motor_position", "motors", 10, 4, RAD, "motor shaft angle"),
+        _f("velocity", "motor_velocity", "motors", 9, 3, RADS, "motor shaft velocity"),
+        _i("counts", "motor_counts", "motors", 11, "counts", "encoder counts (replay input)"),
+    )),
+    ChannelSpec(JOINTS, "irb6.Joints", "Joint state from the motor map", (
+        _f("position", "joint_position", "joints", 10, 6, RAD, "joint angle"),
+        _f("velocity", "joint_velocity", "joints", 9, 4, RADS, "joint velocity"),
+    )),
+    ChannelSpec(CARTESIAN, "irb6.Cartesian", "Tool state in the base frame (forward kinematics)", (
+        _f("position", "tool_position", 3, 10, 6, M, "tool position", XYZ),
+        _f("velocity", "tool_velocity", 3, 10, 5, MS, "tool velocity", XYZ),
+    )),
+    ChannelSpec(CONTROLLER, "irb6.Controller", "Per-axis adaptive impedance controller internals", (
+        _f("e", "ctl_e", 3, 9, 3, N, "force error e = fR - F (eq 5)", XYZ),
+        _f("e_dot", "ctl_e_dot", 3, 10, 2, "N/s", "filtered derivative of e", XYZ),
+        _f("em", "ctl_em", 3, 9, 3, N, "reference model output em (eq 11)", XYZ),
+        _f("em_dot", "ctl_em_dot", 3, 10, 2, "N/s", "reference model derivative", XYZ),
+        _f("q", "ctl_q", 3, 9, 3, N, "adaptation signal q", XYZ),
+        _f("f", "ctl_f", 3, 10, 7, M, "adaptive offset f(t)", XYZ),
+        _f("kp", "ctl_kp", 3, 14, 10, "m/N", "adaptive proportional gain kp(t)", XYZ),
+        _f("kd", "ctl_kd", 3, 15, 11, "m s/N", "adaptive derivative gain kd(t)", XYZ),
+        _f("xR", "ctl_xr", 3, 10, 7, M, "reference position xR (eq 9)", XYZ),
+        _f("xC", "ctl_xc", 3, 10, 7, M, "commanded position xC (impedance filter, eq 3)", XYZ),
+        _i("engaged", "ctl_engaged", 3, 1, "bool", "axis in force control (contact)", XYZ),
+    )),
+    ChannelSpec(SETPOINT, "irb6.Setpoint", "Task setpoint of this cycle", (
+        _f("position", "setpoint_position", 3, 10, 7, M, "free-space path position f0(t)", XYZ),
+        _f("force", "setpoint_force", 3, 9, 3, N, "force setpoint fR", XYZ),
+    )),
+    ChannelSpec(COMMAND, "irb6.Command", "Commands before and after the safety pipeline", (
+        _f("cartesian_raw", "cmd_cartesian_raw", 3, 10, 6, MS,
+           "Cartesian velocity command before safety", XYZ),
+        _f("cartesian", "cmd_cartesian", 3, 10, 6, MS, "Cartesian velocity after safety", XYZ),
+        _f("motor_raw", "cmd_motor_raw", "motors", 10, 4, RADS, "motor velocity before safety"),
+        _f("motor", "cmd_motor", "motors", 10, 4, RADS, "motor velocity sent to the drives"),
+        _i("clamps", "safety_clamps", None, 10, "bits", "active clamps, bit i: see metadata"),
+        FieldSpec("digest", "cmd_motor", "i", None, 10, 0, "crc32",
+                  "CRC-32 of the float64 bytes of motor (bit-exact replay check)",
+                  digest_of="cmd_motor"),
+    )),
+    ChannelSpec(TIMING, "irb6.Timing", "Scheduler timing of this cycle", (
+        _i("cycle", "cycle_index", None, 12, "", "cycle index since start"),
+        _i("deadline", "deadline_ns", None, 19, NS, "absolute slot start, monotonic clock"),
+        _i("wake_latency", "wake_latency_ns", None, 10, NS, "wake-up time minus deadline"),
+        _i("compute", "compute_ns", None, 10, NS, "time spent in the cycle's work"),
+        _i("skipped", "skipped_slots", None, 6, "", "whole slots skipped before this one"),
+        _i("overrun", "overrun", None, 1, "bool", "previous cycle missed this slot's deadline"),
+    )),
+    ChannelSpec(SUPERVISOR, "irb6.Supervisor", "Supervisor state and task phase", (
+        FieldSpec("state", "supervisor_state", "s", None, 12, 0, "",
+                  "IDLE, RUNNING, STOPPING or FAULT"),
+        FieldSpec("phase", "task_phase", "s", None, 16, 0, "", "task phase name"),
+    )),
+)
+# fmt: on
+
+CYCLE_TOPICS: tuple[str, ...] = tuple(channel.topic for channel in CHANNELS)
+
+# foxglove.Log levels (the schema's enum)
+LOG_UNKNOWN, LOG_DEBUG, LOG_INFO, LOG_WARNING, LOG_ERROR, LOG_FATAL = 0, 1, 2, 3, 4, 5
+
+FOXGLOVE_LOG_SCHEMA: dict[str, object] = {
+    "title": "foxglove.Log",
+    "description": "A log message",
+    "type": "object",
+    "properties": {
+        "timestamp": {
+            "type": "object",
+            "title": "time",
+            "properties": {
+                "sec": {"type": "integer", "minimum": 0},
+                "nsec": {"type": "integer", "minimum": 0, "maximum": 999999999},
+            },
+            "description": "Timestamp of log message",
+        },
+        "level": {
+            "title": "foxglove.LogLevel",
+            "description": "Log level",
+            "oneOf": [
+                {"title": name, "const": value}
+                for value, name in enumerate(
+                    ("UNKNOWN", "DEBUG", "INFO", "WARNING", "ERROR", "FATAL")
+                )
+            ],
+        },
+        "message": {"type": "string", "description": "Log message"},
+        "name": {"type": "string", "description": "Process or node name"},
+        "file": {"type": "string", "description": "Filename"},
+        "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
+    },
+}
+
+GAP_SCHEMA: dict[str, object] = {
+    "title": "irb6.Gap",
+    "description": "Cycles the recorder could not write",
+    "type": "object",
+    "properties": {
+        "lost": {"type": "integer", "description": "number of cycles lost"},
+        "first_cycle": {"type": "integer", "description": "index of the first lost cycle"},
+        "last_cycle": {"type": "integer", "description": "index of the last lost cycle"},
+        "reason": {"type": "string", "description": "queue_full or write_error"},
+    },
+}

@@ -1,0 +1,176 @@
+"""Synthetic runs for the recorder's tests and benchmarks: plausible signals, generated fast.
+
+Not a simulator. It repeats a 10 s contact task (approach, settle at fR,z = -40 N, slide along +y,
+retract, idle) with the noise model of ``sim.sensor_model`` (0.1 N Gaussian noise, JR3 quantisation
+FS/16384, first-order filters), so that log sizes and compression are measured on realistic entropy.
+Signals are computed per block of cycles with numpy, then handed to the recorder cycle by cycle
+exactly as a loop would: ``fill(rec, i)`` copies one row into a CycleRecord's buffers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from scipy.signal import lfilter
+
+from irb6_hil.record.cycle_record import CycleRecord, RecordLayout
+
+FloatArray = npt.NDArray[np.float64]
+TASK_S = 10.0
+PHASES = ((1.5, "approach"), (4.0, "settle"), (7.0, "slide"), (8.0, "retract"), (10.0, "idle"))
+FULL_SCALE = np.array([100.0, 100.0, 200.0, 10.0, 10.0, 10.0])  # N, N m
+NOISE = np.array([0.1, 0.1, 0.1, 0.005, 0.005, 0.005])
+COUNTS_PER_RAD = 8192 / (2 * np.pi)
+
+
+def _lowpass(x: FloatArray, alpha: float) -> FloatArray:
+    """First-order low-pass along the cycles, starting in steady state at the first sample."""
+    initial = (1.0 - alpha) * x[:1]
+    out, _ = lfilter([alpha], [1.0, alpha - 1.0], x, axis=0, zi=initial)
+    result: FloatArray = out
+    return result
+
+
+@dataclass
+class SyntheticBlock:
+    """Signals of ``n`` consecutive cycles, laid out like a CycleRecord's buffers."""
+
+    start: int
+    floats: FloatArray  # (n, n_float)
+    ints: npt.NDArray[np.int64]  # (n, n_int)
+    log_time_ns: npt.NDArray[np.int64]
+    deadline_ns: npt.NDArray[np.int64]
+    latency_ns: npt.NDArray[np.int64]
+    compute_ns: npt.NDArray[np.int64]
+    period_s: FloatArray
+    phase: list[str]
+
+    def fill(self, rec: CycleRecord, row: int) -> None:
+        """Copy cycle ``row`` of the block into ``rec`` (what the loop does each cycle)."""
+        rec.floats[:] = self.floats[row]
+        rec.ints[:] = self.ints[row]
+        rec.cycle_index = self.start + row
+        rec.log_time_ns = int(self.log_time_ns[row])
+        rec.deadline_ns = int(self.deadline_ns[row])
+        rec.wake_latency_ns = int(self.latency_ns[row])
+        rec.compute_ns = int(self.compute_ns[row])
+        rec.skipped_slots = 0
+        rec.overrun = False
+        rec.sensor_fresh = True
+        rec.sensor_status = 0
+        rec.safety_clamps = 0
+        rec.supervisor_state = "RUNNING"
+        rec.task_phase = self.phase[row]
+
+
+class SyntheticRun:
+    """Blocks of synthetic cycles at ``rate_hz`` with a fake loop clock starting at ``t0_ns``."""
+
+    def __init__(
+        self,
+        layout: RecordLayout | None = None,
+        rate_hz: float = 120.0,
+        t0_ns: int = 1_000_000_000_000,
+        seed: int = 1,
+    ) -> None:
+        self.layout = layout or RecordLayout()
+        self.rate_hz = rate_hz
+        self.period_ns = round(1e9 / rate_hz)
+        self.t0_ns = t0_ns
+        self._rng = np.random.default_rng(seed)
+        self._float_slices, self._int_slices = self.layout.array_slices()
+        self._n_float = max(s.stop for s in self._float_slices.values())
+        self._n_int = max(s.stop for s in self._int_slices.values())
+
+    def blocks(self, cycles: int, block: int = 6000) -> Iterator[SyntheticBlock]:
+        """All cycles ``0 .. cycles-1`` in blocks; filters and integrals restart at each block."""
+        for start in range(0, cycles, block):
+            yield self.block(start, min(block, cycles - start))
+
+    def block(self, start: int, n: int) -> SyntheticBlock:
+        """Cycles ``start .. start+n-1``."""
+        rng = self._rng
+        dt = 1.0 / self.rate_hz
+        i = np.arange(start, start + n)
+        t = i * dt
+        tau = np.mod(t, TASK_S)
+        phase_index = np.searchsorted([p[0] for p in PHASES], tau, side="right")
+        phase = [PHASES[k][1] for k in np.minimum(phase_index, len(PHASES) - 1)]
+        engaged = (tau >= 1.0) & (tau < 7.5)
+        since = np.where(engaged, tau - 1.0, 0.0)
+        w, z = 15.0, 0.7
+        wd = w * np.sqrt(1 - z * z)
+        step = 1 - np.exp(-z * w * since) * (
+            np.cos(wd * since) + z / np.sqrt(1 - z * z) * np.sin(wd * since)
+        )
+        fz = np.where(engaged, -40.0 * step, 0.0)
+        sliding = (tau >= 4.0) & (tau < 7.0)
+        fy = np.where(sliding, 0.3 * -fz * (1 - np.exp(-(tau - 4.0) * 8.0)), 0.0)
+        true = np.zeros((n, 6))
+        true[:, 1], true[:, 2] = fy, fz
+        true[:, 3] = 0.05 * fz
+        noisy = _lowpass(true + rng.normal(size=(n, 6)) * NOISE, 0.6)
+        counts = np.rint(noisy / (FULL_SCALE / 16384)).astype(np.int64)
+        wrench = _lowpass(counts * (FULL_SCALE / 16384), 0.35)
+        fr = np.zeros((n, 3))
+        fr[:, 2] = np.where(engaged, -40.0, 0.0)
+        e = fr - wrench[:, :3]
+        e_dot = _lowpass(np.gradient(e, dt, axis=0), 0.2)
+        em = np.exp(-5.0 * since)[:, None] * np.where(engaged, 40.0, 0.0)[:, None] * [0, 0, 1]
+        em_dot = -5.0 * em
+        q = e - em
+        f = np.cumsum(q, axis=0) * dt * 1.1e-4 + 1.1e-5 * q
+        kp = np.cumsum(q * e, axis=0) * dt * 2e-8
+        kd = np.cumsum(q * e_dot, axis=0) * dt * 5e-8
+        path = np.zeros((n, 3))
+        path[:, 0] = 0.67
+        path[:, 1] = np.where(tau >= 4.0, np.minimum(tau - 4.0, 3.0) * 0.1, 0.0)
+        path[:, 2] = np.where(tau < 1.0, 0.02 - 0.02 * tau, 0.0)
+        xr = path + f + kp * e + kd * e_dot
+        xc = _lowpass(xr, 0.3)
+        tool = _lowpass(xc, 0.5) + rng.normal(size=(n, 3)) * 2e-7
+        tool_v = np.gradient(tool, dt, axis=0)
+        cart_cmd = np.gradient(xc, dt, axis=0) + 5.0 * (xc - tool)
+        mix = np.linspace(-150.0, 150.0, self.layout.n_motors * 3).reshape(3, -1)  # rad/m
+        motor_v_cmd = cart_cmd @ mix
+        motor_pos = np.cumsum(motor_v_cmd, axis=0) * dt + 1.0
+        enc = np.rint(motor_pos * COUNTS_PER_RAD).astype(np.int64)
+        motor_pos_m = enc / COUNTS_PER_RAD
+        joints = motor_pos_m[:, : self.layout.n_joints] / 50.0
+        values = {
+            "sensor_wrench": wrench, "motor_position": motor_pos_m,
+            "motor_velocity": np.gradient(motor_pos_m, dt, axis=0),
+            "joint_position": joints, "joint_velocity": np.gradient(joints, dt, axis=0),
+            "tool_position": tool, "tool_velocity": tool_v, "ctl_e": e, "ctl_e_dot": e_dot,
+            "ctl_em": em, "ctl_em_dot": em_dot, "ctl_q": q, "ctl_f": f, "ctl_kp": kp,
+            "ctl_kd": kd, "ctl_xr": xr, "ctl_xc": xc, "setpoint_position": path,
+            "setpoint_force": fr, "cmd_cartesian_raw": cart_cmd,
+            "cmd_cartesian": np.clip(cart_cmd, -0.25, 0.25), "cmd_motor_raw": motor_v_cmd,
+            "cmd_motor": np.clip(motor_v_cmd, -20.0, 20.0),
+        }  # fmt: skip
+        floats = np.zeros((n, self._n_float))
+        for name, s in self._float_slices.items():
+            floats[:, s] = values[name]
+        ints = np.zeros((n, self._n_int), dtype=np.int64)
+        int_values = {"sensor_counts": counts, "motor_counts": enc,
+                      "ctl_engaged": np.outer(engaged, [0, 0, 1]).astype(np.int64)}  # fmt: skip
+        for name, s in self._int_slices.items():
+            ints[:, s] = int_values[name]
+        deadline = self.t0_ns + i * self.period_ns
+        latency = np.abs(rng.normal(60_000, 20_000, n)).astype(np.int64)
+        wake = deadline + latency
+        period = np.diff(wake, prepend=wake[0] - self.period_ns) * 1e-9
+        return SyntheticBlock(
+            start=start,
+            floats=floats,
+            ints=ints,
+            log_time_ns=deadline,
+            deadline_ns=deadline,
+            latency_ns=latency,
+            compute_ns=np.abs(rng.normal(700_000, 80_000, n)).astype(np.int64),
+            period_s=period,
+            phase=phase,
+        )
