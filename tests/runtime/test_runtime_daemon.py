@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import gc
 import itertools
 import os
 import signal
 import socket
+import sys
 import threading
 import time
 from pathlib import Path
@@ -80,7 +82,9 @@ def test_overrun_lines_are_throttled_with_a_suppressed_count() -> None:
 
 
 def test_lifecycle_notifications_and_controlled_stop_on_duration() -> None:
-    """READY=1 after the first cycle, STATUS= on each state change, STOPPING=1, exit 0, closed."""
+    """READY=1 after the first cycle, STATUS= on each state change, STOPPING=1, exit 0, closed;
+    afterwards the GC and the GIL switch interval are as they were."""
+    switch = sys.getswitchinterval()
     cycle = FakeCycle(task_cycles=10_000)
     notifier = RecordingNotifier()
     daemon = Daemon(
@@ -99,6 +103,7 @@ def test_lifecycle_notifications_and_controlled_stop_on_duration() -> None:
     assert "STOPPING=1" in notifier.messages
     assert cycle.velocity == 0.0 and result.final_snapshot["state"] == "IDLE"
     assert not any(m == "WATCHDOG=1" for m in notifier.messages)  # no WATCHDOG_USEC given
+    assert gc.isenabled() and sys.getswitchinterval() == switch
 
 
 def test_exit_when_done_stops_after_the_task_and_keeps_its_metrics() -> None:

@@ -15,7 +15,7 @@ from runtime_helpers import runtime_config
 
 from irb6_hil.runtime import realtime
 from irb6_hil.runtime.config import RealtimeConfig
-from irb6_hil.runtime.realtime import SlackCollector, apply_realtime, restore_gc
+from irb6_hil.runtime.realtime import SlackCollector, apply_realtime, undo_process_wide
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -38,11 +38,9 @@ def test_each_refused_step_is_one_warning_and_the_rest_still_applies(monkeypatch
     config = RealtimeConfig(cpu_affinity=(0,), mlockall=True)
     switch = sys.getswitchinterval()
     with structlog.testing.capture_logs() as logs:
-        try:
-            report = apply_realtime(config)
-        finally:
-            restore_gc()
-            sys.setswitchinterval(switch)
+        report = apply_realtime(config)
+        undo_process_wide(report)
+    assert sys.getswitchinterval() == switch and gc.isenabled()
     warnings = [e["event"] for e in logs if e["log_level"] == "warning"]
     assert warnings == [
         "realtime.cpu_affinity_refused",

@@ -34,8 +34,8 @@ from irb6_hil.runtime.realtime import (
     RealtimeReport,
     SlackCollector,
     apply_realtime,
-    restore_gc,
     set_thread_name,
+    undo_process_wide,
 )
 from irb6_hil.runtime.scheduler import FixedRateScheduler
 from irb6_hil.runtime.sd_notify import SdNotifier
@@ -191,8 +191,7 @@ class Daemon:
             self._finish()
 
     def _finish(self) -> None:
-        if self._realtime.gc_frozen:
-            restore_gc()
+        undo_process_wide(self._realtime)
         try:
             self._result.final_snapshot = self._cycle.snapshot()
             self._result.task_done = self._cycle.task_done()

@@ -38,6 +38,7 @@ class RealtimeReport:
     mlockall: bool = False
     gc_frozen: bool = False
     warnings: list[str] = field(default_factory=list)
+    previous_switch_interval_s: float = 0.0  # to restore when the loop ends
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON values (for status)."""
@@ -128,7 +129,7 @@ def freeze_gc() -> None:
 
 def apply_realtime(config: RealtimeConfig) -> RealtimeReport:
     """Apply the configured set-up to the calling thread (and the process for mlockall and GC)."""
-    report = RealtimeReport()
+    report = RealtimeReport(previous_switch_interval_s=sys.getswitchinterval())
     sys.setswitchinterval(config.gil_switch_interval_s)
     if config.cpu_affinity:
         _set_affinity(config, report)
@@ -181,3 +182,12 @@ def restore_gc() -> None:
     """Undo :func:`freeze_gc` (tests and the end of a run)."""
     gc.unfreeze()
     gc.enable()
+
+
+def undo_process_wide(report: RealtimeReport) -> None:
+    """At the end of a run: the GC and the GIL switch interval as they were (memory stays locked;
+    SCHED_FIFO and affinity ended with the loop thread)."""
+    if report.gc_frozen:
+        restore_gc()
+    if report.previous_switch_interval_s > 0:
+        sys.setswitchinterval(report.previous_switch_interval_s)
