@@ -18,8 +18,9 @@ PAPER_FLAT = "config/paper-flat.yaml"
 class FakePlant:
     """Five motors with a first-order velocity lag; motor 3 lowers the tool onto a spring table.
 
-    Tool height z = 0.01 m - 1e-4 m/rad x motor 3 angle; contact force Fz = k (-z) when z < 0, in the
-    sensor frame (pushing down gives +Fz on the sensor here; the sign does not matter to drivers).
+    Tool height z = 0.01 m - 1e-4 m/rad x motor 3 angle; contact force Fz = k (-z) when z < 0, in
+    the sensor frame (pushing down gives +Fz on the sensor here; the sign does not matter to
+    drivers).
     """
 
     def __init__(self, dt_s: float, n_axes: int = 5, tau_s: float = 0.025) -> None:

@@ -1,4 +1,5 @@
-"""CAN backend faults: each becomes a latched fault with a reason, never an exception in the loop."""
+"""CAN backend faults: each becomes a latched fault with a reason, never an exception in the
+loop."""
 
 from __future__ import annotations
 
@@ -17,8 +18,8 @@ from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.drivers.world import SimWorld
 from irb6_hil.errors import DriverInitError
 from irb6_hil.sim.bus_peer import BusPeer
-from tests.drivers.fakes import FakePlant, config_with, fake_plant_factory
 from tests.drivers.conftest import can_settings
+from tests.drivers.fakes import FakePlant, config_with, fake_plant_factory
 
 V = np.array([0.0, 5.0, 0.0, 0.0, 0.0])
 
@@ -82,12 +83,14 @@ class Rig:
         assert isinstance(plant, FakePlant)
         return plant
 
-    def cycles(self, count: int) -> None:
-        """``count`` loop cycles: read, read, write V. Never raises."""
+    def cycles(self, count: int) -> list[SensorStatus]:
+        """``count`` loop cycles: read, read, write V; the sensor statuses. Never raises."""
+        statuses = []
         for _ in range(count):
             self.drivers.actuator.read()
-            self.drivers.force_sensor.read()
+            statuses.append(self.drivers.force_sensor.read().status)
             self.drivers.actuator.write(V, 0.03)
+        return statuses
 
     def faults(self) -> ActuatorFault:
         return self.drivers.actuator.status.faults
@@ -133,7 +136,8 @@ def test_drive_fault_bit_and_emcy(rig: Rig) -> None:
 
 
 def test_heartbeat_lost(rig: Rig) -> None:
-    """A drive whose heartbeat stops is a fault once the consumer timeout (simulated time) passes."""
+    """A drive whose heartbeat stops is a fault once the consumer timeout (simulated time)
+    passes."""
     rig.cycles(60)
     assert not rig.faults()
     rig.peer.set_heartbeat(3, False)
@@ -169,11 +173,11 @@ def test_emcy_alone(rig: Rig) -> None:
 
 
 def test_wrong_length_frames(rig: Rig) -> None:
-    """A TPDO of the wrong length is BAD_FRAME; a short sensor frame is the sensor's DECODE_ERROR."""
+    """A TPDO of the wrong length is BAD_FRAME; a short sensor frame is the sensor's
+    DECODE_ERROR."""
     rig.peer.send_raw(cia402.TPDO1_BASE + 16, b"\x01\x02\x03")  # the sensor's force frame id
-    rig.cycles(1)
-    sample = rig.drivers.force_sensor.read()
-    assert sample.status & SensorStatus.DECODE_ERROR, sample
+    statuses = rig.cycles(2) + [rig.drivers.force_sensor.read().status]
+    assert sum(1 for status in statuses if status & SensorStatus.DECODE_ERROR) == 1, statuses
     assert not rig.faults()
     rig.peer.send_raw(cia402.TPDO1_BASE + 3, b"\x01\x02")
     rig.cycles(1)

@@ -173,7 +173,7 @@ def test_close_after_a_failed_open(name: str) -> None:
         open_backend(name, section)
     assert str(caught.value)
     if name in ("can", "socketcan"):
-        import can.interfaces.virtual as virtual
+        from can.interfaces import virtual
 
         assert section["can"]["channel"] not in virtual.channels  # bus and peer released
 

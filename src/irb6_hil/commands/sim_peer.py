@@ -1,4 +1,5 @@
-"""`irb6-hil sim-peer`: play the five CiA 402 drives, the force sensor and the plant on a CAN bus."""
+"""`irb6-hil sim-peer`: play the five CiA 402 drives, the force sensor and the plant on a CAN
+bus."""
 
 from __future__ import annotations
 
@@ -27,7 +28,10 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--interface", default="socketcan", help="python-can interface")
     parser.add_argument("--channel", default="vcan0", help="python-can channel")
     parser.add_argument(
-        "--config", type=Path, default=DEFAULT_CONFIG, help=f"configuration (default {DEFAULT_CONFIG})"
+        "--config",
+        type=Path,
+        default=DEFAULT_CONFIG,
+        help=f"configuration (default {DEFAULT_CONFIG})",
     )
     parser.add_argument(
         "--set",

@@ -1,4 +1,5 @@
-"""The two driver contracts: a force sensor and an actuation interface (python-can ``BusABC`` style).
+"""The two driver contracts: a force sensor and an actuation interface (python-can ``BusABC``
+style).
 
 A backend subclasses :class:`ForceSensor` or :class:`Actuator` and overrides the private hooks
 (``_open``, ``_close``, ``_read``, ...). The public methods belong to the base class: they check the
@@ -10,20 +11,24 @@ Errors versus status (one rule for every backend):
 * A caller's mistake raises: using a driver that is not open (:class:`DriverError`), a setpoint
   that is not finite or has the wrong shape, a time to live that is not positive
   (:class:`DriverIOError`). Nothing is sent in that case.
-* The world's faults never raise out of ``read()`` or ``write()``: a bus error, a missing frame, a
-  drive fault, a sensor watchdog become status (flags plus a reason string) that the safety layer acts
-  on. Lifecycle calls (``open``, ``enable``, ``tare``) may block and raise DriverError subclasses.
+* The world's faults never raise out of ``read()`` or ``write()``: a bus error, a missing frame,
+  a drive fault, a sensor watchdog become status (flags plus a reason string) that the safety layer
+  acts on. Lifecycle calls (``open``, ``enable``, ``tare``) may block and raise DriverError
+  subclasses.
 
-Time to live: ``Actuator.write(setpoints, ttl_s)`` makes the setpoints valid until ``ttl_s`` after the
-call on the driver's clock. If no newer write arrives in time, the next ``read()`` commands zero on its
-own (the *local* check); backends that have a remote side (the simulated card, a CAN drive) enforce the
-same limit there too, so a loop that stops calling the driver at all still ends up at zero.
+Time to live: ``Actuator.write(setpoints, ttl_s)`` makes the setpoints valid until ``ttl_s`` after
+the call on the driver's clock. If no newer write arrives in time, the next ``read()`` commands zero
+on its own (the *local* check); backends that have a remote side (the simulated card, a CAN drive)
+enforce the same limit there too, so a loop that stops calling the driver at all still ends up at
+zero.
 
-A faulted or disabled actuator sends zero whatever it is asked to write, until ``enable()`` succeeds.
+A faulted or disabled actuator sends zero whatever it is asked to write, until ``enable()``
+succeeds.
 """
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import threading
 import time
@@ -172,10 +177,8 @@ class _Lifecycle:
             self._close()
 
     def _release_after_failed_open(self) -> None:
-        try:
+        with contextlib.suppress(DriverError):  # the open error is the one to report
             self._close()
-        except DriverError:
-            pass  # the open error is the one to report; the release error is secondary
 
     def _require_open(self) -> None:
         if not self.is_open:
@@ -202,7 +205,8 @@ class _Lifecycle:
 
 
 class ForceSensor(_Lifecycle):
-    """Force/torque sensor role. Backends override ``_read`` and ``_tare`` (and ``_open``/``_close``)."""
+    """Force/torque sensor role. Backends override ``_read`` and ``_tare`` (and
+    ``_open``/``_close``)."""
 
     def __init__(self, sensor: SensorConfig, clock_ns: ClockNs | None = None) -> None:
         super().__init__(clock_ns)
@@ -274,7 +278,8 @@ class ForceSensor(_Lifecycle):
 
 class Actuator(_Lifecycle):
     """Actuation role: motor feedback in, motor velocity setpoints out. Backends override ``_read``,
-    ``_write``, ``_expire``, ``_enable``, ``_disable``, ``_quick_stop`` (and ``_open``/``_close``)."""
+    ``_write``, ``_expire``, ``_enable``, ``_disable``, ``_quick_stop`` (and
+    ``_open``/``_close``)."""
 
     def __init__(self, n_axes: int, clock_ns: ClockNs | None = None) -> None:
         super().__init__(clock_ns)
@@ -330,8 +335,8 @@ class Actuator(_Lifecycle):
     def write(self, setpoints_rad_s: npt.ArrayLike, ttl_s: float) -> None:
         """Command motor velocities (rad/s) valid for ``ttl_s``. Real-time.
 
-        Raises DriverIOError, sending nothing, for a wrong shape, a non-finite value or a ttl that is
-        not positive. A disabled or faulted actuator sends zero instead of the setpoints.
+        Raises DriverIOError, sending nothing, for a wrong shape, a non-finite value or a ttl that
+        is not positive. A disabled or faulted actuator sends zero instead of the setpoints.
         """
         self._require_open()
         command = np.asarray(setpoints_rad_s, dtype=np.float64)
@@ -352,7 +357,8 @@ class Actuator(_Lifecycle):
     def enable(self) -> None:
         """Clear latched faults and bring the drives to operation enabled (may block, bounded).
 
-        Raises a DriverError subclass with the reason if a cause persists or a drive does not follow.
+        Raises a DriverError subclass with the reason if a cause persists or a drive does not
+        follow.
         """
         self._require_open()
         with self._lock:
@@ -381,7 +387,8 @@ class Actuator(_Lifecycle):
             self._guarded(self._quick_stop)
 
     def set_fault(self, flag: ActuatorFault, reason: str) -> None:
-        """Latch a fault (thread-safe; backends call it from receive threads). Keeps the first reason."""
+        """Latch a fault (thread-safe; backends call it from receive threads). Keeps the first
+        reason."""
         with self._lock:
             if not self._faults:
                 self._reason = reason

@@ -1,10 +1,10 @@
 """Drivers section of the configuration: which backends to open and how each is set up.
 
 ``force_sensor`` and ``actuator`` name a backend of :mod:`irb6_hil.drivers.registry` (``sim-daq``,
-``jr3``, ``jr3-mock``, ``can``, ``socketcan`` or a third-party entry point); the name is checked when
-the drivers are opened, so that an installed plug-in needs no change here. Every backend's settings
-have defaults, so a file only lists what differs from them. Source tags as in the reference: [S]
-published source, [E] estimate.
+``jr3``, ``jr3-mock``, ``can``, ``socketcan`` or a third-party entry point); the name is checked
+when the drivers are opened, so that an installed plug-in needs no change here. Every backend's
+settings have defaults, so a file only lists what differs from them. Source tags as in the
+reference: [S] published source, [E] estimate.
 """
 
 from __future__ import annotations
@@ -142,7 +142,8 @@ class CanSensorConfig(Section):
 
 
 class CanConfig(Section):
-    """CANopen CiA 402 drives in cyclic synchronous velocity mode (backends ``can``, ``socketcan``)."""
+    """CANopen CiA 402 drives in cyclic synchronous velocity mode (backends ``can``,
+    ``socketcan``)."""
 
     interface: str = Field(default="virtual", description="python-can interface name")
     channel: str = Field(default="irb6", description="python-can channel (can0, vcan0, ...)")

@@ -1,4 +1,5 @@
-"""The driver registry (python-can ``BACKENDS`` style) and ``open_drivers``, the loop's one entry point.
+"""The driver registry (python-can ``BACKENDS`` style) and ``open_drivers``, the loop's one entry
+point.
 
 ``BACKENDS`` maps a backend name to ``(module, class)``; the entry-point group ``irb6_hil.drivers``
 adds third-party backends (``name = "package.module:BackendClass"``; a built-in name cannot be

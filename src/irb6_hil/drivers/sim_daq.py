@@ -5,19 +5,19 @@ filter lag, clipped at +-10 V) digitised by an A/D converter with ``adc_bits`` o
 +-``adc_range_v`` and its own input noise. Counts become N and N m with the sensor's full scales.
 
 Actuator: motor velocity setpoints go out through a D/A converter (+-``dac_range_v`` for
-+-``dac_full_scale_rad_s``, quantised, saturated at the range) to the servo amplifiers, which are the
-plant's servo model. Motor positions come back from ``counter_bits``-wide encoder counters (preset to
-the absolute position when the driver opens, as after homing) which the driver unwraps; velocities
-are counter differences over one period.
++-``dac_full_scale_rad_s``, quantised, saturated at the range) to the servo amplifiers, which are
+the plant's servo model. Motor positions come back from ``counter_bits``-wide encoder counters
+(preset to the absolute position when the driver opens, as after homing) which the driver unwraps;
+velocities are counter differences over one period.
 
-Where time advances: the plant steps exactly one period per cycle, in ``write()`` right after the new
-setpoint reaches the D/A (like the SYNC of the CAN backend), or, in a cycle without a write, at the
-start of the next ``read()``. The card holds its output for the setpoint's time to live and then
+Where time advances: the plant steps exactly one period per cycle, in ``write()`` right after the
+new setpoint reaches the D/A (like the SYNC of the CAN backend), or, in a cycle without a write, at
+the start of the next ``read()``. The card holds its output for the setpoint's time to live and then
 outputs zero; the clock of both drivers is the simulated time. Call ``actuator.read()`` before
 ``force_sensor.read()`` in a cycle so that both see the same step.
 
-Fault hooks (for the fault schedule): stuck channel, noise burst, dropped sample, non-finite values on
-the sensor; amplifier fault and encoder glitch on the actuator.
+Fault hooks (for the fault schedule): stuck channel, noise burst, dropped sample, non-finite values
+on the sensor; amplifier fault and encoder glitch on the actuator.
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 Simulated time is the number of steps times the nominal period (integer nanoseconds), so results do
 not depend on how fast the host runs. Who steps the world is fixed per backend and documented there:
-the ``sim-daq`` actuator (in ``write()``, or in ``read()`` for a cycle without a write) and the CAN bus
-peer (on each SYNC). Sensor emulations register as listeners and update after every step.
+the ``sim-daq`` actuator (in ``write()``, or in ``read()`` for a cycle without a write) and the CAN
+bus peer (on each SYNC). Sensor emulations register as listeners and update after every step.
 """
 
 from __future__ import annotations

@@ -12,8 +12,8 @@ the same numbers on a fast host and in a slow emulated guest:
 
 It runs in its own process (``irb6-hil sim-peer``) on SocketCAN, or in the daemon's process on
 python-can's virtual bus (tests, ``drivers.can.in_process_peer``). Fault hooks let a schedule or a
-test inject drive faults, lost heartbeats, missing TPDOs, EMCY, malformed or unknown frames and error
-frames.
+test inject drive faults, lost heartbeats, missing TPDOs, EMCY, malformed or unknown frames and
+error frames.
 """
 
 from __future__ import annotations
@@ -267,11 +267,11 @@ class BusPeer:
             drive.drop_tpdo -= 1
         else:
             for pdo_map in drive.node.tpdo.map.values():
-                if pdo_map.enabled and 1 <= (pdo_map.trans_type or 0) <= 240:
-                    if step % pdo_map.trans_type == 0:
-                        for var in pdo_map.map:
-                            var.raw = self._value(drive, var.index)
-                        pdo_map.transmit()
+                every = pdo_map.trans_type or 0
+                if pdo_map.enabled and 1 <= every <= 240 and step % every == 0:
+                    for var in pdo_map.map:
+                        var.raw = self._value(drive, var.index)
+                    pdo_map.transmit()
         self._heartbeat(drive, step)
 
     def _value(self, drive: PeerDrive, index: int) -> int:

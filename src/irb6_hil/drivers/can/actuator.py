@@ -1,8 +1,10 @@
-"""``can``: CiA 402 drives in cyclic synchronous velocity mode through canopen on any python-can bus.
+"""``can``: CiA 402 drives in cyclic synchronous velocity mode through canopen on any python-can
+bus.
 
-Start-up (``open``): per drive, wait for its SDO server, NMT pre-operational, check the profile (402),
-mode 9 (CSV), the PDO mapping by SDO (see :mod:`.setup`), SYNC period 0x1006 and heartbeat 0x1017;
-then NMT operational, one SYNC, and the first TPDOs must arrive within ``startup_timeout_s``.
+Start-up (``open``): per drive, wait for its SDO server, NMT pre-operational, check the profile
+(402), mode 9 (CSV), the PDO mapping by SDO (see :mod:`.setup`), SYNC period 0x1006 and heartbeat
+0x1017; then NMT operational, one SYNC, and the first TPDOs must arrive within
+``startup_timeout_s``.
 
 Per cycle: ``write()`` sends RPDO1 (controlword, target velocity) to every drive and then one SYNC,
 so the daemon is the SYNC producer at the loop rate; the drives apply the RPDOs on that SYNC and
@@ -14,8 +16,9 @@ Faults (latched, with a reason): statusword fault bit; a drive leaving operation
 missing for ``feedback_missing_cycles``; no heartbeat within ``heartbeat_timeout_s``; a node not
 OPERATIONAL; EMCY; and the bus faults of :class:`~.link.CanLink`. ``enable()`` runs fault reset and
 0x06 -> 0x07 -> 0x0F, checking the statusword (mask 0x6F: 0x21, 0x23, 0x27) after each step.
-``disable()`` sends disable voltage (0x00) and ``quick_stop()`` quick stop (0x02), applied at the next
-SYNC; ``close()`` sends quick stop and disable voltage with a SYNC each, then NMT pre-operational.
+``disable()`` sends disable voltage (0x00) and ``quick_stop()`` quick stop (0x02), applied at the
+next SYNC; ``close()`` sends quick stop and disable voltage with a SYNC each, then NMT
+pre-operational.
 """
 
 from __future__ import annotations
@@ -186,7 +189,8 @@ class CanActuator(Actuator):
             kind = _EMCY_NAMES.get(code >> 12, "error")
             self.set_fault(
                 ActuatorFault.EMCY,
-                f"node {self._ids[axis]}: EMCY {code:#06x} ({kind}), error register {register:#04x}",
+                f"node {self._ids[axis]}: EMCY {code:#06x} ({kind}), "
+                f"error register {register:#04x}",
             )
 
     def _answered(self, axis: int) -> bool:
@@ -243,25 +247,29 @@ class CanActuator(Actuator):
         enabled = self._controlword == cia402.CW_ENABLE_OPERATION
         for axis, node in enumerate(self._ids):
             self._missing[axis] = 0 if fresh[axis] else self._missing[axis] + 1
-            if self._missing[axis] >= config.feedback_missing_cycles:
-                if not faults & ActuatorFault.FEEDBACK_MISSING:
-                    self.set_fault(
-                        ActuatorFault.FEEDBACK_MISSING,
-                        f"node {node}: no TPDO for {self._missing[axis]} cycles",
-                    )
+            missing = self._missing[axis] >= config.feedback_missing_cycles
+            if missing and not faults & ActuatorFault.FEEDBACK_MISSING:
+                self.set_fault(
+                    ActuatorFault.FEEDBACK_MISSING,
+                    f"node {node}: no TPDO for {self._missing[axis]} cycles",
+                )
             word = statusword[axis]
             if word & cia402.SW_FAULT_BIT and not faults & ActuatorFault.DRIVE_FAULT:
                 self.set_fault(ActuatorFault.DRIVE_FAULT, f"node {node}: drive fault ({word:#06x})")
-            elif enabled and fresh[axis] and word & cia402.SW_STATE_MASK != 0x27:
-                if not faults & ActuatorFault.STATE_LOST:
-                    state = cia402.describe_statusword(word)
-                    self.set_fault(ActuatorFault.STATE_LOST, f"node {node}: {state} ({word:#06x})")
-            if self._config.heartbeat_producer_ms and now - heartbeat_ns[axis] > timeout_ns:
-                if not faults & ActuatorFault.HEARTBEAT_LOST:
-                    age = (now - heartbeat_ns[axis]) / 1e9
-                    self.set_fault(
-                        ActuatorFault.HEARTBEAT_LOST, f"node {node}: no heartbeat for {age:.3f} s"
-                    )
+            elif (
+                enabled
+                and fresh[axis]
+                and word & cia402.SW_STATE_MASK != cia402.SW_OPERATION_ENABLED
+                and not faults & ActuatorFault.STATE_LOST
+            ):
+                state = cia402.describe_statusword(word)
+                self.set_fault(ActuatorFault.STATE_LOST, f"node {node}: {state} ({word:#06x})")
+            silent = config.heartbeat_producer_ms and now - heartbeat_ns[axis] > timeout_ns
+            if silent and not faults & ActuatorFault.HEARTBEAT_LOST:
+                age = (now - heartbeat_ns[axis]) / 1e9
+                self.set_fault(
+                    ActuatorFault.HEARTBEAT_LOST, f"node {node}: no heartbeat for {age:.3f} s"
+                )
             if nmt[axis] != cia402.NMT_OPERATIONAL and not faults & ActuatorFault.NMT_STATE:
                 self.set_fault(ActuatorFault.NMT_STATE, f"node {node}: NMT state {nmt[axis]:#04x}")
         self._link.bus_state_fault()

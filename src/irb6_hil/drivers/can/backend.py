@@ -56,7 +56,8 @@ class CanBackend(Backend):
 
 
 class SocketCanBackend(CanBackend):
-    """The CAN backend on SocketCAN (``drivers.can.channel``: vcan0 with the peer, can0 on the robot)."""
+    """The CAN backend on SocketCAN (``drivers.can.channel``: vcan0 with the peer, can0 on the
+    robot)."""
 
     name = "socketcan"
     interface = "socketcan"

@@ -1,8 +1,9 @@
 """One CAN bus shared by the CAN actuator and the CAN force sensor: bus, canopen network, SYNC.
 
-The link opens the python-can bus and a ``canopen.Network`` on it (SDO, NMT and PDO set-up go through
-canopen), and adds itself as a python-can listener that sees every received frame first. Every COB-ID
-the configuration expects is in one table, built at open, with its length and an optional handler:
+The link opens the python-can bus and a ``canopen.Network`` on it (SDO, NMT and PDO set-up go
+through canopen), and adds itself as a python-can listener that sees every received frame first.
+Every COB-ID the configuration expects is in one table, built at open, with its length and an
+optional handler:
 
 * an error frame: counted, a fault once past ``error_frames_tolerated`` (bus-off always is one);
 * a COB-ID outside the table (or a remote or extended frame): UNKNOWN_COB_ID;
@@ -10,9 +11,9 @@ the configuration expects is in one table, built at open, with its length and an
 * a receive error from python-can: BUS_ERROR; the receive thread retries every 10 ms (handled in
   ``Listener.on_error``, so python-can neither stops nor spins).
 
-Faults go to ``fault_sink`` (the actuator's latch) and, for the bus as a whole, to ``bus_fault`` so a
-force sensor on the same bus reports them too. Per-cycle frames (RPDOs, SYNC) are sent straight on the
-bus with prebuilt messages; a send error is a BUS_ERROR fault, never an exception.
+Faults go to ``fault_sink`` (the actuator's latch) and, for the bus as a whole, to ``bus_fault`` so
+a force sensor on the same bus reports them too. Per-cycle frames (RPDOs, SYNC) are sent straight on
+the bus with prebuilt messages; a send error is a BUS_ERROR fault, never an exception.
 """
 
 from __future__ import annotations
@@ -173,7 +174,9 @@ class CanLink(can.Listener):
             return
         length, handler = route.length, route.handler
         if length != ANY_LENGTH and len(msg.data) != length:
-            self._bad(route, f"COB-ID {msg.arbitration_id:#05x}: {len(msg.data)} bytes, not {length}")
+            self._bad(
+                route, f"COB-ID {msg.arbitration_id:#05x}: {len(msg.data)} bytes, not {length}"
+            )
             return
         if handler is None:
             route.pending = (msg.data, self.sync_count)

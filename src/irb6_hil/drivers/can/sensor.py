@@ -1,8 +1,8 @@
 """The force sensor as CAN frames (an open JR3 CAN firmware, reference): ``can`` as force sensor.
 
-Two frames answer each SYNC: forces (Fx, Fy, Fz as int16 counts + a uint16 counter) and moments
-(Mx, My, Mz + counter), counts x full scale / 16384 with the configured full scales. The CAN actuator
-on the same bus is the SYNC producer; ``read()`` waits (bounded) for the two frames answering the last
+Two frames answer each SYNC: forces (Fx, Fy, Fz as int16 counts + a uint16 counter) and moments (Mx,
+My, Mz + counter), counts x full scale / 16384 with the configured full scales. The CAN actuator on
+the same bus is the SYNC producer; ``read()`` waits (bounded) for the two frames answering the last
 SYNC. Frames that do not arrive or whose counters stop advancing make the sample stale; counts at
 the int16 limits are saturation; the bus's own faults are IO_ERROR. Tare is done in software.
 """

@@ -1,9 +1,10 @@
-"""Start-up of one CiA 402 drive by SDO: presence, profile, mode, PDO mapping, SYNC period, heartbeat.
+"""Start-up of one CiA 402 drive by SDO: presence, profile, mode, PDO mapping, SYNC period,
+heartbeat.
 
-The mapping (reference): RPDO1 = controlword + target velocity, TPDO1 = statusword + velocity actual,
-TPDO2 = position actual, all transmission type 1 (synchronous, every SYNC); every other PDO of the
-drive is disabled. ``pdo_setup: verify`` reads the mapping back and refuses a different one instead
-of writing it (for drives whose mapping is fixed or stored by the integrator).
+The mapping (reference): RPDO1 = controlword + target velocity, TPDO1 = statusword + velocity
+actual, TPDO2 = position actual, all transmission type 1 (synchronous, every SYNC); every other PDO
+of the drive is disabled. ``pdo_setup: verify`` reads the mapping back and refuses a different one
+instead of writing it (for drives whose mapping is fixed or stored by the integrator).
 
 canopen is only partly annotated, so its node and PDO objects are typed ``Any`` here.
 """

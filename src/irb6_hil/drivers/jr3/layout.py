@@ -1,8 +1,9 @@
-"""The JR3 receiver's DSP sensor block: word offsets, bits, commands, and a memory view of 16-bit words.
+"""The JR3 receiver's DSP sensor block: word offsets, bits, commands, and a memory view of 16-bit
+words.
 
 Offsets are in 16-bit DSP words from the start of the sensor block (reference: the Linux comedi
-driver's jr3_pci.h as summarised in ``reference/robot-and-sensor.md``). On the PCI card each word sits
-in the low half of a 32-bit location, so a word's byte address is ``base + offset * 4``.
+driver's jr3_pci.h as summarised in ``reference/robot-and-sensor.md``). On the PCI card each word
+sits in the low half of a 32-bit location, so a word's byte address is ``base + offset * 4``.
 """
 
 from __future__ import annotations

@@ -6,9 +6,9 @@ use offset set n (0x0600 + n) and reset the offsets (0x0800, a tare). Every comm
 command word 0 and is done when the DSP writes 0 there; a negative answer is an error.
 
 Per cycle: the chosen filter's counter, its six words, the error and warning words, and the counter
-again (a torn read, the DSP writing while we read, is read once more). Counts times full scale / 16384
-give N; moments are stored in dN m. Counters that stop advancing, saturation, watchdog and sensor
-error bits become :class:`~irb6_hil.drivers.base.SensorStatus` flags with a reason.
+again (a torn read, the DSP writing while we read, is read once more). Counts times full scale /
+16384 give N; moments are stored in dN m. Counters that stop advancing, saturation, watchdog and
+sensor error bits become :class:`~irb6_hil.drivers.base.SensorStatus` flags with a reason.
 """
 
 from __future__ import annotations
@@ -43,7 +43,8 @@ def encode_full_scale(full_scale_si: FloatArray) -> list[int]:
 
 
 class _Reasons:
-    """Reason strings for flag combinations, built once per distinct error word (no per-cycle work)."""
+    """Reason strings for flag combinations, built once per distinct error word (no per-cycle
+    work)."""
 
     def __init__(self) -> None:
         self._cache: dict[int, tuple[SensorStatus, str]] = {}

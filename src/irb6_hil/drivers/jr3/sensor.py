@@ -1,4 +1,5 @@
-"""The ``jr3`` (real PCI card) and ``jr3-mock`` (emulated DSP) force sensors: one reader, two memories."""
+"""The ``jr3`` (real PCI card) and ``jr3-mock`` (emulated DSP) force sensors: one reader, two
+memories."""
 
 from __future__ import annotations
 
