@@ -50,6 +50,7 @@ class LoopRun:
     stats: dict[str, Any]
     cpu_percent: float
     realtime: dict[str, Any]
+    steal_s: float  # hypervisor steal time on all vCPUs during the measured window
 
 
 @dataclass
@@ -68,7 +69,18 @@ class CyclictestRun:
 WARM_UP_S = 1.0
 
 
-def run_loop(rate_hz: float, seconds: float, priority: int, socket_dir: Path) -> LoopRun:
+def steal_seconds() -> float:
+    """Time the hypervisor ran something else instead of this VM's CPUs (/proc/stat, all CPUs)."""
+    try:
+        fields = Path("/proc/stat").read_text().splitlines()[0].split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
+def run_loop(
+    rate_hz: float, seconds: float, priority: int, socket_dir: Path, cpu: int | None
+) -> LoopRun:
     """Run the daemon with a cheap FakeCycle; measure ``seconds`` of steady state.
 
     Start-up (opening, mlockall populating the address space, the full collection before the GC
@@ -80,7 +92,11 @@ def run_loop(rate_hz: float, seconds: float, priority: int, socket_dir: Path) ->
         {
             "rate_hz": rate_hz,
             "socket_path": str(socket_dir / f"bench-{int(rate_hz)}.sock"),
-            "realtime": {"priority": priority, "mlockall": True},
+            "realtime": {
+                "priority": priority,
+                "mlockall": True,
+                "cpu_affinity": [] if cpu is None else [cpu],
+            },
         },
         "bench",
     )
@@ -101,10 +117,12 @@ def run_loop(rate_hz: float, seconds: float, priority: int, socket_dir: Path) ->
         sched.overruns,
     )
     usage_before = resource.getrusage(resource.RUSAGE_SELF)
+    steal_before = steal_seconds()
     wall_before = time.monotonic()
     time.sleep(seconds)
     usage_after = resource.getrusage(resource.RUSAGE_SELF)
     wall = time.monotonic() - wall_before
+    steal = steal_seconds() - steal_before
     stats = sched.stats()
     stats["cycles"] = int(stats["cycles"]) - cycles_before  # type: ignore[call-overload]
     stats["skipped_slots"] = int(stats["skipped_slots"]) - skipped_before  # type: ignore[call-overload]
@@ -112,24 +130,29 @@ def run_loop(rate_hz: float, seconds: float, priority: int, socket_dir: Path) ->
     realtime = daemon.status()["runtime"]["realtime"]
     daemon.request_stop("benchmark")
     runner.join(30.0)
-    cpu = (usage_after.ru_utime - usage_before.ru_utime) + (
+    cpu_s = (usage_after.ru_utime - usage_before.ru_utime) + (
         usage_after.ru_stime - usage_before.ru_stime
     )
     return LoopRun(
         rate_hz=rate_hz,
         seconds=wall,
         stats=stats,
-        cpu_percent=100.0 * cpu / wall,
+        cpu_percent=100.0 * cpu_s / wall,
         realtime=realtime,
+        steal_s=steal,
     )
 
 
-def start_cyclictest(period_us: int, seconds: float, priority: int, json_path: Path) -> Any:
+def start_cyclictest(
+    period_us: int, seconds: float, priority: int, json_path: Path, cpu: int | None
+) -> Any:
     """Start cyclictest (one thread, SCHED_FIFO, mlockall) in the background."""
     command = [
         "cyclictest", "-t1", f"-p{priority}", f"-i{period_us}", f"-D{int(seconds)}",
         "-m", "-q", "-h20000", f"--json={json_path}",
     ]  # fmt: skip
+    if cpu is not None:
+        command.append(f"-a{cpu}")
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
@@ -272,7 +295,11 @@ def write_results(
         f"- cyclictest: `{cyclic.command}`" if cyclic is not None else "- cyclictest: absent",
         "- Latency = wake time - slot start (both on CLOCK_MONOTONIC); percentiles of the loop "
         "are bin lower edges (1 us bins below 1 ms); cyclictest's are its 1 us histogram.",
-        f"- Load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (shared machine).",
+        f"- Load average at the end: {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (shared machine); "
+        f"hypervisor steal time during the measured windows: {loop.steal_s:.2f} s "
+        f"(120 Hz run), {fast.steal_s:.2f} s (1 kHz run), summed over all vCPUs.",
+        "- CPU pinning of the loop thread and cyclictest: "
+        f"{loop.realtime['cpu_affinity'] or 'none (both free to run on any CPU)'}.",
     ]
     text = "\n".join(
         [
@@ -315,10 +342,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--priority", type=int, default=80)
     parser.add_argument("--out", type=Path, default=RESULTS)
     parser.add_argument("--no-cyclictest", action="store_true")
+    parser.add_argument(
+        "--cpu",
+        type=int,
+        default=-1,
+        help="pin both the loop and cyclictest to this CPU (default -1: no pinning, as the "
+        "daemon's default config; on a shared VM one pinned vCPU makes both hostage to it)",
+    )
     parser.add_argument("--seconds", type=float, help="override the 120 Hz run's length")
     parser.add_argument("--fast-seconds", type=float, help="override the 1 kHz run's length")
     args = parser.parse_args(argv)
     seconds, fast_seconds = (5.0, 2.0) if args.quick else (60.0, 10.0)
+    cpu = None if args.cpu < 0 else args.cpu
     seconds = args.seconds or seconds
     fast_seconds = args.fast_seconds or fast_seconds
     rate = 120.0
@@ -332,13 +367,17 @@ def main(argv: list[str] | None = None) -> int:
         # cyclictest runs a little longer than the measured window, which lies inside it
         span = seconds + WARM_UP_S + 2
         proc = (
-            start_cyclictest(period_us, span, args.priority, slow_json) if use_cyclictest else None
+            start_cyclictest(period_us, span, args.priority, slow_json, cpu)
+            if use_cyclictest
+            else None
         )
-        loop = run_loop(rate, seconds, args.priority, tmp_path)
+        loop = run_loop(rate, seconds, args.priority, tmp_path, cpu)
         cyclic = _collect(proc, slow_json, span + 30, period_us)
         span = fast_seconds + WARM_UP_S + 2
-        proc = start_cyclictest(1000, span, args.priority, fast_json) if use_cyclictest else None
-        fast = run_loop(1000.0, fast_seconds, args.priority, tmp_path)
+        proc = (
+            start_cyclictest(1000, span, args.priority, fast_json, cpu) if use_cyclictest else None
+        )
+        fast = run_loop(1000.0, fast_seconds, args.priority, tmp_path, cpu)
         fast_cyclic = _collect(proc, fast_json, span + 30, 1000)
     print(write_results(args.out, loop, fast, cyclic, fast_cyclic, quick=args.quick))
     return 0
