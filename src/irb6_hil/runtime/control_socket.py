@@ -177,13 +177,19 @@ class ControlSocketServer:
                     self._on_client_event(key.data, mask)
             self._housekeeping()
 
-    def _select_timeout(self) -> float:
-        now = time.monotonic_ns()
-        wait_ns = 500_000_000
-        for client in self._clients.values():
-            if client.pending is not None:
-                wait_ns = min(wait_ns, client.pending_deadline_ns - now)
-        return max(wait_ns, 0) / 1e9
+    def _select_timeout(self) -> float | None:
+        """Until the next pending reply, idle or linger deadline; None (block) with no clients,
+        so an idle daemon's socket thread never wakes up and never competes for the GIL."""
+        if not self._clients:
+            return None
+        idle_ns = int(self._cfg.idle_timeout_s * 1e9)
+        due = min(
+            min(c.pending_deadline_ns, c.linger_until_ns or c.pending_deadline_ns)
+            if c.pending is not None
+            else (c.linger_until_ns or c.last_activity_ns + idle_ns)
+            for c in self._clients.values()
+        )
+        return max(due - time.monotonic_ns(), 0) / 1e9 + 0.001
 
     def _accept(self) -> None:
         assert self._listener is not None

@@ -142,7 +142,9 @@ class Daemon:
             loop = threading.Thread(target=self._loop_main, name="irb6-loop")
             loop.start()
             while loop.is_alive():
-                loop.join(0.25)  # wakes for signal handlers in between
+                # a signal sent to the process is delivered to this (waiting) thread and
+                # interrupts the wait at once; the timeout only bounds the odd other case
+                loop.join(1.0)
         finally:
             if self._server is not None:
                 self._server.stop()
