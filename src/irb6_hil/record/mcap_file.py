@@ -6,6 +6,7 @@ Used only by the recorder's writer thread. Every method may raise OSError; the r
 from __future__ import annotations
 
 import contextlib
+import io
 import json
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -73,7 +74,11 @@ class LogFile:
     ) -> None:
         self.path = path
         self.index = index
-        self._stream = opener(path)
+        stream = opener(path)
+        # mcap wraps a raw stream in its own buffer; wrap it here so that flush and close reach it
+        self._stream: IO[bytes] = (
+            io.BufferedWriter(stream) if isinstance(stream, io.RawIOBase) else stream
+        )
         self._fileno: int | None
         try:
             self._fileno = self._stream.fileno()
@@ -166,5 +171,5 @@ class LogFile:
         """Close the stream after an error, without writing anything more."""
         self.closed = True
         # the file is given up; the error that brought us here is already reported
-        with contextlib.suppress(OSError):
+        with contextlib.suppress(OSError, ValueError):
             self._stream.close()

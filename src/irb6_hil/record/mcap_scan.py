@@ -268,9 +268,12 @@ def scan_file(path: Path, pool: ThreadPoolExecutor, validate_crcs: bool = False)
         data = path.read_bytes()
     except OSError as err:
         raise LogFormatError(f"{path}: cannot read: {err.strerror}") from err
+    scan = FileScan(path)
+    if len(data) < len(MAGIC) and MAGIC.startswith(data):  # killed before the header was out
+        scan.truncated_at = 0
+        return scan
     if data[: len(MAGIC)] != MAGIC:
         raise LogFormatError(f"{path}: not an MCAP file")
-    scan = FileScan(path)
     framer = _Framer(scan)
     batch: list[tuple[str, memoryview, int, int]] = []
     batch_bytes = 0

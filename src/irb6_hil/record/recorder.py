@@ -91,8 +91,12 @@ class Recorder:
         n_float = max((s.stop for s in float_slices.values()), default=0)
         n_int = max((s.stop for s in int_slices.values()), default=0)
         self._capacity = config.queue_cycles
-        self._ring_f = np.zeros((self._capacity, n_float))
-        self._ring_i = np.zeros((self._capacity, n_int), dtype=np.int64)
+        # written (not just calloc'ed) now, so that no page fault (or huge-page zeroing, which takes
+        # milliseconds) ever happens inside record()
+        self._ring_f = np.empty((self._capacity, n_float))
+        self._ring_f.fill(0.0)
+        self._ring_i = np.empty((self._capacity, n_int), dtype=np.int64)
+        self._ring_i.fill(0)
         self._ring_meta: list[tuple[Any, ...]] = [((), 0)] * self._capacity
         self._snapshot = operator.attrgetter(*SCALAR_ATTRS)
         self._head = 0  # written by the loop thread only
@@ -106,6 +110,7 @@ class Recorder:
         self._events_dropped = 0
         self._last_log_time = 0
         self._last_record: CycleRecord | None = None
+        self._unbound_reported = False
         self._writer: BatchWriter | None = None
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
@@ -266,6 +271,16 @@ class Recorder:
     # -- status ----------------------------------------------------------------------------------
 
     @property
+    def queue_depth(self) -> int:
+        """Cycles queued and not yet taken by the writer thread (any thread may read it)."""
+        return self._head - self._tail
+
+    @property
+    def queue_capacity(self) -> int:
+        """Cycles the queue holds."""
+        return self._capacity
+
+    @property
     def files(self) -> list[Path]:
         """The files written so far, in order."""
         return list(self._writer.files) if self._writer else []
@@ -311,7 +326,20 @@ class Recorder:
                 self._log.exception("recorder_internal_error")
             if stopping and self._head == self._tail and not self._events:
                 break
-        writer.finish()
+        try:
+            self._check_record()
+            if self._lost_run:  # the queue was still full when the loop stopped recording
+                first_cycle, first_time = self._lost_first
+                self._log.warning(
+                    "recorder_queue_full", lost=self._lost_run, capacity=self._capacity
+                )
+                writer.queue_loss(self._lost_run, first_cycle, self._lost_last, first_time)
+                self._lost_run = 0
+            writer.finish()
+        except Exception as err:  # the writer thread must never die silently
+            writer.errors += 1
+            writer.last_error = f"internal: {err!r}"
+            self._log.exception("recorder_internal_error")
         self._log.info("recorder_closed", **{k: v for k, v in self.stats().items() if k != "files"})
 
     def _drain(self, writer: BatchWriter) -> None:
@@ -336,7 +364,8 @@ class Recorder:
         if rec is None:
             return
         bad = rec.unbound_arrays()
-        if bad and self._writer is not None and not self._writer.last_error:
+        if bad and self._writer is not None and not self._unbound_reported:
+            self._unbound_reported = True
             self._writer.errors += 1
             self._writer.last_error = f"CycleRecord arrays reassigned, not filled: {', '.join(bad)}"
             self._log.error("recorder_record_unbound", fields=bad)

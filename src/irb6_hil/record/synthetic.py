@@ -9,14 +9,21 @@ exactly as a loop would: ``fill(rec, i)`` copies one row into a CycleRecord's bu
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from dataclasses import dataclass
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 from scipy.signal import lfilter
 
+from irb6_hil.record.config import RecordConfig
 from irb6_hil.record.cycle_record import CycleRecord, RecordLayout
+from irb6_hil.record.mcap_file import Opener, open_binary
+from irb6_hil.record.recorder import Recorder
+from irb6_hil.record.signals import LOG_INFO
 
 FloatArray = npt.NDArray[np.float64]
 TASK_S = 10.0
@@ -174,3 +181,80 @@ class SyntheticRun:
             period_s=period,
             phase=phase,
         )
+
+
+@dataclass
+class WrittenRun:
+    """What :func:`write_run` did."""
+
+    recorder: Recorder
+    stats: dict[str, Any]
+    record_ns: npt.NDArray[np.int64]  # wall-clock duration of every record() call
+    record_cpu_ns: npt.NDArray[np.int64]  # CPU time of the calling thread in each record() call
+    accepted: int  # record() calls that returned True
+    files: list[Path] = field(default_factory=list)
+
+
+def write_run(
+    run_dir: Path,
+    cycles: int,
+    *,
+    config: RecordConfig | None = None,
+    layout: RecordLayout | None = None,
+    opener: Opener = open_binary,
+    rate_hz: float = 120.0,
+    pace: bool = False,
+    wait_for_space: bool = True,
+    on_cycle: Callable[[Recorder, int], None] | None = None,
+    resolved_config_json: str = "{}",
+    config_file: Path | None = None,
+) -> WrittenRun:
+    """Record ``cycles`` synthetic cycles through a real Recorder, timing every ``record()`` call.
+
+    ``pace`` runs at ``rate_hz`` on absolute deadlines (as the loop would); otherwise cycles go as fast
+    as possible, waiting for queue space unless ``wait_for_space`` is False (then a slow writer loses
+    cycles, as it would behind a real loop). The fake loop clock gives log times t0 + i * period.
+    """
+    config = config or RecordConfig(directory=str(run_dir), per_run_directory=False)
+    recorder = Recorder(
+        config,
+        layout,
+        rate_hz=rate_hz,
+        run_dir=run_dir,
+        opener=opener,
+        resolved_config_json=resolved_config_json,
+        config_file=config_file,
+    )
+    synthetic = SyntheticRun(recorder.layout, rate_hz)
+    durations = np.zeros(cycles, dtype=np.int64)
+    cpu = np.zeros(cycles, dtype=np.int64)
+    accepted = 0
+    recorder.open()
+    rec = recorder.new_record()
+    recorder.log_state("IDLE", "RUNNING", log_time_ns=synthetic.t0_ns)
+    period = 1.0 / rate_hz
+    next_wake = time.monotonic()
+    limit = recorder.queue_capacity - 4
+    for block in synthetic.blocks(cycles):
+        for row in range(len(block.phase)):
+            index = block.start + row
+            if pace:
+                next_wake += period
+                delay = next_wake - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            elif wait_for_space:
+                while recorder.queue_depth >= limit:
+                    time.sleep(0.001)
+            block.fill(rec, row)
+            cpu_start = time.thread_time_ns()
+            start = time.perf_counter_ns()
+            ok = recorder.record(rec)
+            durations[index] = time.perf_counter_ns() - start
+            cpu[index] = time.thread_time_ns() - cpu_start
+            accepted += ok
+            if on_cycle is not None:
+                on_cycle(recorder, index)
+    recorder.log(LOG_INFO, "run finished", name="synthetic")
+    recorder.close()
+    return WrittenRun(recorder, recorder.stats(), durations, cpu, accepted, recorder.files)

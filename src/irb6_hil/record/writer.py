@@ -8,6 +8,7 @@ cycles, never into an exception in the loop.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -132,6 +133,8 @@ class BatchWriter:
         except OSError as err:
             self.file = None
             self._report(err, path, "recorder_open_failed")
+            with contextlib.suppress(OSError):  # leave no empty or half-headed file behind
+                path.unlink(missing_ok=True)
             return False
         self.files.append(path)
         self._log.info("recorder_file_opened", path=str(path))
@@ -179,6 +182,20 @@ class BatchWriter:
             last.last_cycle = gap.last_cycle
         else:
             self._pending_gaps.append(gap)
+
+    def queue_loss(
+        self, lost: int, first_cycle: int, last_cycle: int, first_log_time_ns: int
+    ) -> None:
+        """Cycles the loop dropped on a full queue with no later cycle to carry them (at close)."""
+        self._add_gap(Gap(lost, first_cycle, last_cycle, first_log_time_ns, "queue_full"))
+        if self.file is None:
+            return
+        gaps, self._pending_gaps = self._pending_gaps, []
+        try:
+            for gap in gaps:
+                self._write_gap(gap)
+        except OSError as err:
+            self._fail(err)
 
     def _lose(self, cycle: int, log_time_ns: int) -> None:
         self.cycles_lost += 1

@@ -1,0 +1,200 @@
+"""Fixed-width JSON messages: layout, encoding, vectorised decoding, irregular fallback, schemas."""
+
+from __future__ import annotations
+
+import json
+import math
+import operator
+import zlib
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from irb6_hil.record.codec import ChannelEncoder, ChannelLayout, FieldLayout, json_schema
+from irb6_hil.record.cycle_record import SCALAR_ATTRS, CycleRecord, RecordLayout
+from irb6_hil.record.decode import decode_block, decode_json
+from irb6_hil.record.signals import CHANNELS, COMMAND, CONTROLLER, SUPERVISOR, TIMING
+
+LAYOUT = RecordLayout(n_motors=5, n_joints=5, clamp_names=("speed", "workspace"))
+FLOAT_SLICES, INT_SLICES = LAYOUT.array_slices()
+SNAPSHOT = operator.attrgetter(*SCALAR_ATTRS)
+
+
+def _encoder(topic: str) -> ChannelEncoder:
+    channel = next(c for c in CHANNELS if c.topic == topic)
+    return ChannelEncoder(channel, LAYOUT, FLOAT_SLICES, INT_SLICES)
+
+
+def _batch(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, list[tuple[object, ...]]]:
+    rng = np.random.default_rng(seed)
+    rec = CycleRecord.allocate(LAYOUT)
+    floats = rng.normal(size=(n, rec.floats.size)) * 2.0
+    ints = rng.integers(0, 2, size=(n, rec.ints.size))
+    scalars = []
+    for i in range(n):
+        rec.cycle_index = i
+        rec.log_time_ns = 5_000_000_000_000 + i * 8_333_333
+        rec.deadline_ns = rec.log_time_ns
+        rec.wake_latency_ns = int(rng.integers(0, 200_000))
+        rec.supervisor_state = ("IDLE", "RUNNING", "FAULT")[i % 3]
+        rec.task_phase = "slide" if i % 2 else "approach"
+        scalars.append(SNAPSHOT(rec))
+    return floats, ints, scalars
+
+
+def _decode_regular(messages: list[bytes], layout: ChannelLayout) -> dict[str, np.ndarray]:
+    regular = [m for m in messages if len(m) == layout.length]
+    buf = b"\0" * 8 + b"".join(regular)
+    return decode_block(buf, 8, len(regular), layout.length, layout)
+
+
+def test_regular_messages_have_the_layout_length_and_are_valid_json() -> None:
+    """Every regular message is valid JSON of exactly the layout's length, keys in layout order."""
+    floats, ints, scalars = _batch(200)
+    for channel in CHANNELS:
+        encoder = _encoder(channel.topic)
+        messages = encoder.encode(floats, ints, scalars)
+        layout = encoder.layout
+        keys = [f.key for f in layout.fields]
+        for message in messages:
+            parsed = json.loads(message)
+            assert list(parsed) == keys
+            if len(message) != layout.length:
+                continue
+            for f in layout.fields:
+                value = parsed[f.key]
+                assert (isinstance(value, list) and len(value) == f.count) or f.scalar
+
+
+def test_vectorised_decoding_equals_a_json_parser() -> None:
+    """decode_block gives bit-identical arrays to json-parsing the same messages, on every channel."""
+    floats, ints, scalars = _batch(500, seed=3)
+    for channel in CHANNELS:
+        encoder = _encoder(channel.topic)
+        messages = [
+            m for m in encoder.encode(floats, ints, scalars) if len(m) == encoder.layout.length
+        ]
+        assert len(messages) > 400, channel.topic
+        fast = _decode_regular(messages, encoder.layout)
+        slow = decode_json(messages, encoder.layout)
+        for key, column in slow.items():
+            assert column.dtype == fast[key].dtype, (channel.topic, key)
+            assert np.array_equal(column, fast[key]), (channel.topic, key)
+
+
+def test_values_round_to_the_declared_decimals() -> None:
+    """A float is logged rounded to its field's decimals; negative zero is logged as zero."""
+    floats, ints, scalars = _batch(50)
+    floats[:, FLOAT_SLICES["ctl_e"]] = [[-0.00001, 1.23456, -7.8906]]
+    encoder = _encoder(CONTROLLER)
+    decoded = _decode_regular(encoder.encode(floats, ints, scalars), encoder.layout)
+    e = decoded["e"][0]
+    assert e.tolist() == [0.0, 1.235, -7.891]
+    assert not math.copysign(1.0, e[0]) < 0
+
+
+def test_non_finite_and_out_of_range_values_make_a_message_irregular() -> None:
+    """NaN/inf become null and too-large values keep their value, in a message of another length."""
+    floats, ints, scalars = _batch(4)
+    sl = FLOAT_SLICES["ctl_kp"]
+    floats[1, sl.start] = np.nan
+    floats[2, sl.start + 1] = np.inf
+    floats[3, sl.start + 2] = 1e6  # kp's field holds at most 999.99...
+    encoder = _encoder(CONTROLLER)
+    messages = encoder.encode(floats, ints, scalars)
+    assert len(messages[0]) == encoder.layout.length
+    assert all(len(m) != encoder.layout.length for m in messages[1:])
+    decoded = decode_json(messages, encoder.layout)
+    assert np.isnan(decoded["kp"][1, 0])
+    assert np.isnan(decoded["kp"][2, 1])
+    assert decoded["kp"][3, 2] == 1e6
+
+
+def test_strings_are_padded_outside_the_quotes_and_odd_names_fall_back() -> None:
+    """State names are padded with spaces after the quotes; a name with a quote is plain JSON."""
+    floats, ints, scalars = _batch(3)
+    index = SCALAR_ATTRS.index("task_phase")
+    odd = list(scalars[2])
+    odd[index] = 'say "hi"'
+    scalars[2] = tuple(odd)
+    encoder = _encoder(SUPERVISOR)
+    messages = encoder.encode(floats, ints, scalars)
+    assert b'"phase":"approach"' in messages[0]
+    assert len(messages[2]) != encoder.layout.length
+    assert json.loads(messages[2])["phase"] == 'say "hi"'
+    fast = _decode_regular(messages[:2], encoder.layout)
+    assert fast["state"].tolist() == ["IDLE", "RUNNING"]
+
+
+def test_digest_is_the_crc32_of_the_commanded_motor_velocities() -> None:
+    """command.digest is CRC-32 of the float64 bytes of cmd_motor, so replay can compare bit for bit."""
+    floats, ints, scalars = _batch(10)
+    encoder = _encoder(COMMAND)
+    decoded = _decode_regular(encoder.encode(floats, ints, scalars), encoder.layout)
+    for r in range(10):
+        raw = np.ascontiguousarray(floats[r, FLOAT_SLICES["cmd_motor"]]).tobytes()
+        assert decoded["digest"][r] == zlib.crc32(raw)
+
+
+def test_large_integers_stay_exact() -> None:
+    """A monotonic-clock deadline beyond 2**53 ns (104 days of uptime) is decoded exactly."""
+    floats, ints, scalars = _batch(2)
+    index = SCALAR_ATTRS.index("deadline_ns")
+    big = list(scalars[1])
+    big[index] = 2**53 + 12345
+    scalars[1] = tuple(big)
+    encoder = _encoder(TIMING)
+    decoded = _decode_regular(encoder.encode(floats, ints, scalars), encoder.layout)
+    assert int(decoded["deadline"][1]) == 2**53 + 12345
+
+
+def test_layout_round_trips_through_channel_metadata() -> None:
+    """The layout stored as channel metadata rebuilds the same offsets, length and template."""
+    for channel in CHANNELS:
+        layout = _encoder(channel.topic).layout
+        again = ChannelLayout.from_json(layout.to_json())
+        assert again == layout
+
+
+def test_json_schemas_describe_every_field() -> None:
+    """Each channel's JSON Schema names every key with its type and array length."""
+    for channel in CHANNELS:
+        schema = json.loads(json_schema(channel, LAYOUT))
+        assert schema["type"] == "object"
+        assert set(schema["properties"]) == {f.key for f in channel.fields}
+        for f in channel.fields:
+            prop = schema["properties"][f.key]
+            if f.size is not None:
+                assert prop["type"] == "array"
+                assert prop["minItems"] == prop["maxItems"] == LAYOUT.size(f.size)
+
+
+def test_unsupported_widths_are_refused() -> None:
+    """A float with more than 15 digits or an int wider than 19 cannot be decoded exactly: refused."""
+    with pytest.raises(ValueError, match="unsupported"):
+        ChannelLayout.build([FieldLayout("x", "f", 1, True, 18, 3)])
+    with pytest.raises(ValueError, match="unsupported"):
+        ChannelLayout.build([FieldLayout("n", "i", 1, True, 20, 0)])
+
+
+@given(
+    st.lists(
+        st.floats(min_value=-999.0, max_value=9999.0, allow_nan=False, allow_infinity=False),
+        min_size=3,
+        max_size=3,
+    ),
+    st.integers(min_value=-(10**9) + 1, max_value=10**10 - 1),
+)
+def test_any_value_that_fits_decodes_to_its_rounded_value(values: list[float], number: int) -> None:
+    """Property: for values inside a field's range, decoding returns exactly round(value, decimals)."""
+    layout = ChannelLayout.build(
+        [FieldLayout("a", "f", 3, False, 9, 3), FieldLayout("n", "i", 1, True, 10, 0)]
+    )
+    rounded = [round(v, 3) + 0.0 for v in values]
+    message = (layout.format % (*rounded, number)).encode()
+    assert len(message) == layout.length
+    decoded = _decode_regular([message, message], layout)
+    assert decoded["a"][1].tolist() == json.loads(message)["a"]
+    assert int(decoded["n"][0]) == number

@@ -1,0 +1,208 @@
+"""Disk errors and a full queue: the loop is never blocked, the loss is reported, the reaction happens."""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import io
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO
+
+import numpy as np
+import pytest
+from structlog.testing import capture_logs
+
+from irb6_hil.analysis.loader import load_log
+from irb6_hil.record import RecordConfig
+from irb6_hil.record.synthetic import write_run
+
+FAST_HZ = 1200.0  # paced fast so that a run with a retry lasts seconds, not minutes
+
+
+class FailingFile(io.RawIOBase):
+    """A real file that raises ENOSPC once ``budget`` bytes have been written."""
+
+    def __init__(self, path: Path, budget: int) -> None:
+        self._file = path.open("xb")
+        self._budget = budget
+        self.written = 0
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data: object) -> int:
+        view = memoryview(data)  # type: ignore[arg-type]
+        if self.written + len(view) > self._budget:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.written += len(view)
+        return self._file.write(view)
+
+    def tell(self) -> int:
+        return self._file.tell()
+
+    def flush(self) -> None:
+        if not self._file.closed:
+            self._file.flush()
+
+    def close(self) -> None:
+        super().close()
+        self._file.close()
+
+
+class SlowFile(io.RawIOBase):
+    """A real file whose every write takes ``delay_s``: a stalled disk."""
+
+    def __init__(self, path: Path, delay_s: float) -> None:
+        self._file = path.open("xb")
+        self._delay = delay_s
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data: object) -> int:
+        time.sleep(self._delay)
+        return self._file.write(memoryview(data))  # type: ignore[arg-type]
+
+    def tell(self) -> int:
+        return self._file.tell()
+
+    def close(self) -> None:
+        super().close()
+        self._file.close()
+
+
+@contextlib.contextmanager
+def switch_interval(seconds: float) -> Iterator[None]:
+    """The GIL switch interval the daemon should run with (see the recorder's notes)."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
+def _fast_config(run_dir: Path, **extra: object) -> RecordConfig:
+    return RecordConfig(
+        directory=str(run_dir),
+        per_run_directory=False,
+        queue_cycles=int(10 * FAST_HZ),
+        retry_interval_s=0.05,
+        **extra,  # type: ignore[arg-type]
+    )
+
+
+def _assert_loop_kept_its_deadlines(record_ns: np.ndarray) -> None:
+    median_us = float(np.median(record_ns)) / 1e3
+    worst_ms = float(record_ns.max()) / 1e6
+    assert median_us < 30.0, median_us
+    assert worst_ms < 4.0, worst_ms  # a 120 Hz period is 8.3 ms
+
+
+@pytest.mark.parametrize("on_loss", ["continue", "stop"])
+def test_write_error_is_reported_and_recovered_from(run_dir: Path, on_loss: str) -> None:
+    """ENOSPC mid-file: record() stays fast, the loss is counted, logged, and a gap record follows."""
+    calls: list[Path] = []
+
+    def opener(path: Path) -> IO[bytes]:
+        calls.append(path)
+        if len(calls) == 1:
+            return FailingFile(path, budget=120_000)  # type: ignore[return-value]
+        if len(calls) == 2:
+            raise OSError(errno.ENOSPC, "No space left on device", str(path))
+        return path.open("xb")
+
+    with capture_logs() as logs, switch_interval(0.0005):
+        written = write_run(
+            run_dir, 3000, config=_fast_config(run_dir, on_loss=on_loss), opener=opener,
+            rate_hz=FAST_HZ, pace=True,
+        )  # fmt: skip
+    stats = written.stats
+    _assert_loop_kept_its_deadlines(written.record_ns)
+    assert stats["errors"] >= 2
+    assert "No space left on device" in stats["last_error"]
+    assert stats["cycles_lost"] > 0
+    assert stats["cycles_written"] + stats["cycles_lost"] == 3000
+    assert written.recorder.loss_trip_requested is (on_loss == "stop")
+    events = [e["event"] for e in logs]
+    assert "recorder_write_failed" in events
+    assert "recorder_open_failed" in events
+    assert [p.name for p in written.files] == ["run-0001.mcap", "run-0003.mcap"]
+    run = load_log(run_dir)
+    assert run.truncated  # run-0001 was given up without a footer
+    assert run.cycles == stats["cycles_written"]
+    assert sum(g.lost for g in run.gaps) == stats["cycles_lost"]
+    assert {g.reason for g in run.gaps} == {"write_error"}
+    cycles = run.channels["/irb6/timing"]["cycle"]
+    lost = {c for g in run.gaps for c in range(g.first_cycle, g.last_cycle + 1)}
+    assert set(cycles.tolist()) | lost == set(range(3000))
+
+
+@pytest.mark.parametrize("on_loss", ["continue", "stop"])
+def test_full_queue_drops_cycles_without_blocking(run_dir: Path, on_loss: str) -> None:
+    """A stalled disk fills the queue: record() returns False at once, a gap record counts the loss."""
+    config = RecordConfig(directory=str(run_dir), per_run_directory=False, on_loss=on_loss)
+    with capture_logs() as logs:
+        written = write_run(
+            run_dir, 4000, config=config, wait_for_space=False,
+            opener=lambda p: SlowFile(p, 0.05),  # type: ignore[arg-type,return-value]
+        )  # fmt: skip
+    stats = written.stats
+    assert float(np.median(written.record_ns)) / 1e3 < 30.0
+    assert stats["cycles_lost_queue_full"] > 0
+    assert written.accepted == 4000 - stats["cycles_lost_queue_full"]
+    assert stats["cycles_written"] == written.accepted
+    assert written.recorder.loss_trip_requested is (on_loss == "stop")
+    assert any(e["event"] == "recorder_queue_full" for e in logs)
+    run = load_log(run_dir)
+    assert run.cycles == written.accepted
+    assert sum(g.lost for g in run.gaps) == stats["cycles_lost_queue_full"]
+    assert {g.reason for g in run.gaps} == {"queue_full"}
+
+
+@pytest.fixture
+def small_tmpfs(tmp_path: Path) -> Iterator[Path]:
+    """A 256 KiB tmpfs, if this machine lets us mount one (root, no container restriction)."""
+    mount_point = tmp_path / "small"
+    mount_point.mkdir()
+    result = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mount_point)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if result.returncode != 0:
+        pytest.skip(
+            f"cannot mount a small tmpfs here: {result.stderr.strip() or result.returncode}"
+        )
+    try:
+        yield mount_point
+    finally:
+        subprocess.run(["umount", "-l", str(mount_point)], check=False)
+
+
+def test_full_filesystem(small_tmpfs: Path) -> None:
+    """A real full filesystem: the loop keeps going, loss is reported, recording resumes once freed."""
+    run_dir = small_tmpfs / "run"
+
+    def free_space(recorder: object, index: int) -> None:
+        if index == 2500:  # the operator deletes the first file
+            (run_dir / "run-0001.mcap").unlink(missing_ok=True)
+
+    with switch_interval(0.0005):
+        written = write_run(
+            run_dir, 3000, config=_fast_config(run_dir, on_loss="stop"), rate_hz=FAST_HZ,
+            pace=True, on_cycle=free_space,
+        )  # fmt: skip
+    stats = written.stats
+    _assert_loop_kept_its_deadlines(written.record_ns)
+    assert stats["errors"] >= 1
+    assert "No space left on device" in stats["last_error"]
+    assert stats["cycles_lost"] > 0
+    assert written.recorder.loss_trip_requested
+    run = load_log(run_dir)
+    assert sum(g.lost for g in run.gaps) >= 1
