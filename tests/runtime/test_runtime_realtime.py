@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import pytest
@@ -96,24 +97,34 @@ print(",".join(report.warnings))
 def test_an_unprivileged_user_gets_warnings_and_carries_on() -> None:
     """As `nobody` (no capabilities, RLIMIT_RTPRIO 0, small RLIMIT_MEMLOCK) the set-up warns
     about SCHED_FIFO and mlockall and returns normally."""
-    setpriv = shutil.which("setpriv")
-    if os.geteuid() != 0 or setpriv is None:
-        pytest.skip("needs root and setpriv (util-linux) to drop to an unprivileged user")
-    command = [
-        setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", "--inh-caps=-all",
-        "prlimit", "--rtprio=0", "--memlock=65536",
-        sys.executable, "-c", _UNPRIVILEGED_CHILD,
-    ]  # fmt: skip
-    if shutil.which("prlimit") is None:
-        pytest.skip("needs prlimit (util-linux)")
-    env = {**os.environ, "PYTHONPATH": str(REPO / "src")}
-    result = subprocess.run(
-        command, capture_output=True, text=True, timeout=60, env=env, check=False
-    )
-    if result.returncode != 0 and "Permission denied" in result.stderr:
-        pytest.skip(f"user nobody cannot run this interpreter/checkout: {result.stderr[-300:]}")
+    setpriv, prlimit = shutil.which("setpriv"), shutil.which("prlimit")
+    if os.geteuid() != 0 or setpriv is None or prlimit is None:
+        pytest.skip("needs root, setpriv and prlimit (util-linux) to become an unprivileged user")
+    # the venv's interpreter may live under /root (unreadable to nobody): the system one of the
+    # same version with the venv's packages on the path is the same code
+    version = f"{sys.version_info.major}.{sys.version_info.minor}"
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(REPO / "src"), sysconfig.get_paths()["purelib"]]),
+    }
+    drop = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", "--inh-caps=-all",
+            prlimit, "--rtprio=0", "--memlock=65536"]  # fmt: skip
+    result = None
+    for python in (sys.executable, f"/usr/bin/python{version}"):
+        result = subprocess.run(
+            [*drop, python, "-c", _UNPRIVILEGED_CHILD],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=env,
+            check=False,
+        )
+        if "Permission denied" not in result.stderr and "No such file" not in result.stderr:
+            break
+    else:
+        pytest.skip(f"no Python {version} that user nobody may run: {result.stderr[-300:]}")
     assert result.returncode == 0, result.stderr[-2000:]
-    assert result.stdout.strip().split(",") == [
+    assert result.stdout.strip().splitlines()[-1].split(",") == [  # after structlog's lines
         "realtime.mlockall_refused",
         "realtime.sched_fifo_refused",
     ]
