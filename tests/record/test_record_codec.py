@@ -69,7 +69,7 @@ def test_regular_messages_have_the_layout_length_and_are_valid_json() -> None:
 
 
 def test_vectorised_decoding_equals_a_json_parser() -> None:
-    """decode_block gives bit-identical arrays to json-parsing the same messages, on every channel."""
+    """decode_block gives arrays bit-identical to JSON-parsing the same messages, all channels."""
     floats, ints, scalars = _batch(500, seed=3)
     for channel in CHANNELS:
         encoder = _encoder(channel.topic)
@@ -129,7 +129,7 @@ def test_strings_are_padded_outside_the_quotes_and_odd_names_fall_back() -> None
 
 
 def test_digest_is_the_crc32_of_the_commanded_motor_velocities() -> None:
-    """command.digest is CRC-32 of the float64 bytes of cmd_motor, so replay can compare bit for bit."""
+    """command.digest is the CRC-32 of cmd_motor's float64 bytes: replay compares bit for bit."""
     floats, ints, scalars = _batch(10)
     encoder = _encoder(COMMAND)
     decoded = _decode_regular(encoder.encode(floats, ints, scalars), encoder.layout)
@@ -172,7 +172,7 @@ def test_json_schemas_describe_every_field() -> None:
 
 
 def test_unsupported_widths_are_refused() -> None:
-    """A float with more than 15 digits or an int wider than 19 cannot be decoded exactly: refused."""
+    """A float of more than 15 digits or an int wider than 19 cannot decode exactly: refused."""
     with pytest.raises(ValueError, match="unsupported"):
         ChannelLayout.build([FieldLayout("x", "f", 1, True, 18, 3)])
     with pytest.raises(ValueError, match="unsupported"):
@@ -188,7 +188,7 @@ def test_unsupported_widths_are_refused() -> None:
     st.integers(min_value=-(10**9) + 1, max_value=10**10 - 1),
 )
 def test_any_value_that_fits_decodes_to_its_rounded_value(values: list[float], number: int) -> None:
-    """Property: for values inside a field's range, decoding returns exactly round(value, decimals)."""
+    """Property: a value inside a field's range decodes to exactly round(value, decimals)."""
     layout = ChannelLayout.build(
         [FieldLayout("a", "f", 3, False, 9, 3), FieldLayout("n", "i", 1, True, 10, 0)]
     )

@@ -1,4 +1,4 @@
-"""Disk errors and a full queue: the loop is never blocked, the loss is reported, the reaction happens."""
+"""Disk errors and a full queue: the loop is never blocked, the loss is reported and acted on."""
 
 from __future__ import annotations
 
@@ -105,7 +105,7 @@ def _assert_loop_kept_its_deadlines(record_ns: np.ndarray) -> None:
 
 @pytest.mark.parametrize("on_loss", ["continue", "stop"])
 def test_write_error_is_reported_and_recovered_from(run_dir: Path, on_loss: str) -> None:
-    """ENOSPC mid-file: record() stays fast, the loss is counted, logged, and a gap record follows."""
+    """ENOSPC mid-file: record() stays fast, the loss is counted and logged, a gap record follows."""
     calls: list[Path] = []
 
     def opener(path: Path) -> IO[bytes]:
@@ -144,7 +144,7 @@ def test_write_error_is_reported_and_recovered_from(run_dir: Path, on_loss: str)
 
 @pytest.mark.parametrize("on_loss", ["continue", "stop"])
 def test_full_queue_drops_cycles_without_blocking(run_dir: Path, on_loss: str) -> None:
-    """A stalled disk fills the queue: record() returns False at once, a gap record counts the loss."""
+    """A stalled disk fills the queue: record() returns False at once; a gap record counts it."""
     config = RecordConfig(directory=str(run_dir), per_run_directory=False, on_loss=on_loss)
     with capture_logs() as logs:
         written = write_run(
@@ -186,7 +186,7 @@ def small_tmpfs(tmp_path: Path) -> Iterator[Path]:
 
 
 def test_full_filesystem(small_tmpfs: Path) -> None:
-    """A real full filesystem: the loop keeps going, loss is reported, recording resumes once freed."""
+    """A real full filesystem: the loop goes on, loss is reported, recording resumes when freed."""
     run_dir = small_tmpfs / "run"
 
     def free_space(recorder: object, index: int) -> None:

@@ -15,7 +15,7 @@ from irb6_hil.record.cycle_record import CycleRecord, RecordLayout
 from irb6_hil.record.signals import EVENTS, META_CONFIG, META_RUN
 from irb6_hil.record.synthetic import WrittenRun, write_run
 
-from conftest import CYCLES_60S
+CYCLES_60S = 7200
 
 
 def _messages(path: Path) -> dict[str, list[int]]:
@@ -29,7 +29,7 @@ def _messages(path: Path) -> dict[str, list[int]]:
 
 
 def test_60s_run_logs_7200_messages_per_cycle_channel(run_60s: WrittenRun) -> None:
-    """Exactly 7,200 messages on every per-cycle channel, strictly increasing log times, CRCs valid."""
+    """Exactly 7,200 messages on every per-cycle channel, log times increasing, CRCs valid."""
     assert run_60s.stats["cycles_written"] == CYCLES_60S
     assert run_60s.stats["cycles_lost"] == 0
     assert len(run_60s.files) == 1
@@ -143,7 +143,7 @@ def test_record_never_raises(run_dir: Path) -> None:
 
 
 def test_reassigned_arrays_are_reported(run_dir: Path) -> None:
-    """Assigning a new array instead of filling one in place is detected (off the loop) and reported."""
+    """Assigning a new array instead of filling one in place is detected off the loop, reported."""
     config = RecordConfig(directory=str(run_dir), per_run_directory=False)
     recorder = Recorder(config, rate_hz=120.0, run_dir=run_dir)
     recorder.open()

@@ -1,4 +1,4 @@
-"""A daemon killed with SIGKILL: the file it leaves loads up to at most one second before the kill."""
+"""A daemon killed with SIGKILL: its file loads up to at most one second before the kill."""
 
 from __future__ import annotations
 
