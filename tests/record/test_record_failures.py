@@ -105,7 +105,7 @@ def _assert_loop_kept_its_deadlines(record_ns: np.ndarray) -> None:
 
 @pytest.mark.parametrize("on_loss", ["continue", "stop"])
 def test_write_error_is_reported_and_recovered_from(run_dir: Path, on_loss: str) -> None:
-    """ENOSPC mid-file: record() stays fast, the loss is counted and logged, a gap record follows."""
+    """ENOSPC mid-file: record() stays fast, the loss is counted and logged, a gap follows."""
     calls: list[Path] = []
 
     def opener(path: Path) -> IO[bytes]:
