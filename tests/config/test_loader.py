@@ -108,3 +108,29 @@ def test_check_config_exit_codes(config_dir: Path, capsys: pytest.CaptureFixture
     )
     assert "eq (21)" in capsys.readouterr().err
     assert main(["check-config", str(config_dir / "missing.yaml")]) == 1
+
+
+def test_extends_merges_and_overrides(tmp_path: Path, config_dir: Path) -> None:
+    """A file that extends another takes its values and overrides only what it names."""
+    child = tmp_path / "child.yaml"
+    child.write_text(
+        f"extends: {config_dir / 'paper-flat.yaml'}\nplant:\n  environment:\n    friction_mu: 0.5\n"
+    )
+    config = load_config(child)
+    base = load_config(config_dir / "paper-flat.yaml")
+    assert config.plant.environment.friction_mu == 0.5
+    assert config.plant.environment.stiffness_n_per_m == base.plant.environment.stiffness_n_per_m
+    assert config.controller == base.controller
+
+
+def test_extends_errors_name_both_files(tmp_path: Path, config_dir: Path) -> None:
+    """An error in a merged config names the file and the one it extends; cycles are refused."""
+    child = tmp_path / "child.yaml"
+    child.write_text(f"extends: {config_dir / 'paper-flat.yaml'}\nplant:\n  sead: 3\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(child)
+    assert "plant.sead" in str(info.value) and "paper-flat.yaml" in str(info.value)
+    loop = tmp_path / "loop.yaml"
+    loop.write_text("extends: loop.yaml\n")
+    with pytest.raises(ConfigError, match="levels"):
+        load_config(loop)

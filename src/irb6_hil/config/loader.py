@@ -103,9 +103,44 @@ def validate(model: type[ModelT], data: Mapping[str, Any], source: str) -> Model
         raise ConfigError(format_validation_error(err, source)) from err
 
 
-def load_model(model: type[ModelT], path: Path, overrides: Iterable[str] = ()) -> ModelT:
-    """Load ``path`` into ``model``, applying ``key.path=value`` overrides first."""
+EXTENDS_KEY = "extends"
+MAX_EXTENDS_DEPTH = 8
+
+
+def deep_merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
+    """``base`` with ``override`` laid over it: mappings merge key by key, anything else replaces."""
+    merged = dict(base)
+    for key, value in override.items():
+        current = merged.get(key)
+        if isinstance(current, dict) and isinstance(value, Mapping):
+            merged[key] = deep_merge(current, value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def read_config_tree(path: Path, _depth: int = 0) -> tuple[dict[str, Any], str]:
+    """Read ``path`` and the files it ``extends`` (relative to it), merged, with a source label.
+
+    ``extends: other.yaml`` at the top of a file takes every value of other.yaml and lets this file
+    override any of them, so a deployment file need not copy the controller section it shares
+    with an experiment preset.
+    """
     data = read_yaml(path)
+    parent = data.pop(EXTENDS_KEY, None)
+    if parent is None:
+        return data, str(path)
+    if not isinstance(parent, str):
+        raise ConfigError(f"{path}: {EXTENDS_KEY}: expected a file name, got {parent!r}")
+    if _depth >= MAX_EXTENDS_DEPTH:
+        raise ConfigError(f"{path}: {EXTENDS_KEY}: more than {MAX_EXTENDS_DEPTH} levels (a cycle?)")
+    base, base_source = read_config_tree(path.parent / parent, _depth + 1)
+    return deep_merge(base, data), f"{path} (extends {base_source})"
+
+
+def load_model(model: type[ModelT], path: Path, overrides: Iterable[str] = ()) -> ModelT:
+    """Load ``path`` (and what it extends) into ``model``, applying ``key.path=value`` overrides."""
+    data, source = read_config_tree(path)
     for assignment in overrides:
         apply_override(data, assignment)
-    return validate(model, data, str(path))
+    return validate(model, data, source)
