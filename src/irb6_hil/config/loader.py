@@ -108,7 +108,7 @@ MAX_EXTENDS_DEPTH = 8
 
 
 def deep_merge(base: dict[str, Any], override: Mapping[str, Any]) -> dict[str, Any]:
-    """``base`` with ``override`` laid over it: mappings merge key by key, anything else replaces."""
+    """``base`` with ``override`` laid over it: mappings merge by key, other values replace."""
     merged = dict(base)
     for key, value in override.items():
         current = merged.get(key)
