@@ -112,7 +112,13 @@ def open_backend(name: str, drivers_section: dict[str, Any] | None = None) -> Dr
     return open_drivers(config_with(section), plant_factory=fake_plant_factory)
 
 
-@pytest.fixture(params=list(BACKENDS))
+BACKEND_PARAMS = [
+    pytest.param(name, marks=pytest.mark.socketcan) if name == "socketcan" else name
+    for name in BACKENDS
+]
+
+
+@pytest.fixture(params=BACKEND_PARAMS)
 def harness(request: pytest.FixtureRequest) -> Iterator[Harness]:
     """Each backend in turn, opened, closed after the test."""
     drivers = open_backend(request.param)

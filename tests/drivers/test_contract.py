@@ -7,7 +7,13 @@ import pytest
 
 from irb6_hil.drivers import ActuatorFault, DriveState, SensorStatus
 from irb6_hil.errors import DriverError, DriverInitError, DriverIOError
-from tests.drivers.conftest import BACKENDS, Harness, can_settings, open_backend
+from tests.drivers.conftest import (
+    BACKEND_PARAMS,
+    BACKENDS,
+    Harness,
+    can_settings,
+    open_backend,
+)
 
 V = np.array([0.0, 0.0, 20.0, 0.0, 0.0])
 
@@ -157,7 +163,7 @@ def test_sensor_tare_zeroes_the_load(harness: Harness) -> None:
     assert np.all(np.abs(after[3:]) < 0.05), after
 
 
-@pytest.mark.parametrize("name", list(BACKENDS))
+@pytest.mark.parametrize("name", BACKEND_PARAMS)
 def test_close_after_a_failed_open(name: str) -> None:
     """A backend whose start-up fails raises DriverInitError, releases what it took, and may still
     be closed (twice)."""

@@ -40,6 +40,7 @@ from irb6_hil.drivers.config import CanConfig
 from irb6_hil.errors import DriverInitError, DriverIOError, DriverTimeoutError
 
 _log = structlog.get_logger(__name__)
+_FAULT_RESET_CYCLES = 5  # cycles a drive gets to leave FAULT after the fault-reset edge
 _EMCY_NAMES = {
     0x2: "current",
     0x3: "voltage",
@@ -278,20 +279,26 @@ class CanActuator(Actuator):
         self._velocity_counts = [0] * self.n_axes
 
     # Power.
-    def _step_to(self, controlword: int, mask: int, value: int, name: str) -> None:
-        """Send ``controlword`` every cycle until every drive's statusword & mask == value."""
+    def _step_to(
+        self, controlword: int, mask: int, value: int, name: str, max_cycles: int | None = None
+    ) -> None:
+        """Send ``controlword`` every cycle until every drive's statusword & mask == value, for at
+        most ``enable_timeout_s`` (driver clock: simulated time with ``clock: sync``) or
+        ``max_cycles`` cycles."""
         self._controlword = controlword
         self._velocity_counts = [0] * self.n_axes
         link, config = self._link, self._config
-        deadline = self._clock() + int(config.enable_timeout_s * 1e9)  # sim time with clock: sync
+        deadline = self._clock() + int(config.enable_timeout_s * 1e9)
+        cycles = 0
         while True:
+            cycles += 1
             self._emit()
             link.wait(self._all_answered, config.feedback_timeout_s)
             with link.cond:
                 words = list(self._statusword)
             if all(word & mask == value for word in words):
                 return
-            if self._clock() > deadline:
+            if self._clock() > deadline or (max_cycles is not None and cycles >= max_cycles):
                 late = [
                     f"node {node} {word:#06x}"
                     for node, word in zip(self._ids, words, strict=True)
@@ -309,7 +316,9 @@ class CanActuator(Actuator):
         self._missing = [0] * self.n_axes
         if any(word & cia402.SW_FAULT_BIT for word in words):
             self._step_to(cia402.CW_DISABLE_VOLTAGE, 0, 0, "fault reset")  # bit 7 low first
-            self._step_to(cia402.CW_FAULT_RESET, 0x4F, 0x40, "switch on disabled")
+            self._step_to(  # a fault whose cause persists survives the reset edge
+                cia402.CW_FAULT_RESET, 0x4F, 0x40, "switch on disabled", _FAULT_RESET_CYCLES
+            )
         self._step_to(cia402.CW_SHUTDOWN, cia402.SW_STATE_MASK, 0x21, "ready to switch on")
         self._step_to(cia402.CW_SWITCH_ON, cia402.SW_STATE_MASK, 0x23, "switched on")
         self._step_to(cia402.CW_ENABLE_OPERATION, cia402.SW_STATE_MASK, 0x27, "operation enabled")

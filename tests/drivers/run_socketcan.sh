@@ -1,0 +1,53 @@
+#!/bin/sh
+# Run the SocketCAN tests (pytest -m socketcan: the contract suite over socketcan and the two-process
+# daemon + bus peer test) where AF_CAN exists: on this machine if its kernel has vcan0, otherwise
+# inside ../shared/tools/canvm.sh (a small qemu guest with vcan0). Exits 0 with a printed skip reason
+# only when neither works; otherwise with pytest's status.
+#   tests/drivers/run_socketcan.sh [pytest args]
+set -u
+cd "$(dirname "$0")/../.." || exit 2
+PY=${PYTHON:-.venv/bin/python}
+CANVM=${CANVM_SH:-../shared/tools/canvm.sh}
+WORK=${CANVM_DIR:-/tmp/canvm-ci}/work
+MARK="run_socketcan: AF_CAN and vcan0 present"
+
+has_vcan() {
+    "$PY" -c "import socket; s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW); s.bind(('vcan0',))" 2>/dev/null
+}
+
+run_pytest() {
+    exec "$PY" -m pytest -q -m socketcan -p no:hypothesispytest -p no:benchmark -p no:cacheprovider \
+        -o addopts="-ra --strict-markers" tests/drivers "$@"
+}
+
+if [ "${1:-}" = "--in-guest" ]; then
+    shift
+    has_vcan || { echo "run_socketcan: no AF_CAN/vcan0 in the guest"; exit 3; }
+    echo "$MARK (guest)"
+    run_pytest --junitxml="$WORK/socketcan-junit.xml" "$@"
+fi
+
+if has_vcan; then
+    echo "$MARK (host)"
+    run_pytest "$@"
+fi
+
+if [ ! -x "$CANVM" ]; then
+    echo "run_socketcan: SKIPPED: this kernel has no AF_CAN/vcan0 and $CANVM is missing"
+    exit 0
+fi
+if ! "$CANVM" setup >/dev/null 2>&1; then
+    echo "run_socketcan: SKIPPED: no AF_CAN/vcan0 here and '$CANVM setup' failed"
+    exit 0
+fi
+"$PY" -m compileall -q src tests  # the guest would otherwise compile everything, slowly
+mkdir -p "$WORK"
+log="$WORK/socketcan.log"
+"$CANVM" run tests/drivers/run_socketcan.sh --in-guest "$@" >"$log" 2>&1
+rc=$?
+cat "$log"
+if ! grep -q "$MARK" "$log"; then
+    echo "run_socketcan: SKIPPED: canvm guest did not come up with vcan0 (status $rc)"
+    exit 0
+fi
+exit "$rc"

@@ -1,0 +1,99 @@
+"""The real CAN path: the daemon's socketcan backend and the bus peer as two processes on vcan0.
+
+Runs where AF_CAN and vcan0 exist; tests/drivers/run_socketcan.sh runs it inside
+../shared/tools/canvm.sh on machines without. The peer advances simulated time per SYNC, so the
+result does not depend on how slow the (emulated) CPU is.
+"""
+
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from irb6_hil.config import load_config
+from irb6_hil.drivers.registry import open_drivers
+from tests.drivers.conftest import socketcan_skip_reason
+
+pytestmark = pytest.mark.socketcan
+REPO = Path(__file__).resolve().parents[2]
+READY_TIMEOUT_S = 300.0  # imports in an emulated guest take tens of seconds
+
+
+def _lines(stream: object, sink: queue.Queue[str]) -> None:
+    for line in stream:  # type: ignore[attr-defined]
+        sink.put(line)
+
+
+@pytest.fixture
+def peer_process() -> Iterator[subprocess.Popen[str]]:
+    """``irb6-hil sim-peer`` on vcan0 in its own process, with the fake plant; stopped by SIGTERM."""
+    reason = socketcan_skip_reason()
+    if reason:
+        pytest.skip(reason)
+    command = [
+        sys.executable,
+        "-m",
+        "irb6_hil.cli",
+        "sim-peer",
+        "--interface",
+        "socketcan",
+        "--channel",
+        "vcan0",
+        "--config",
+        "config/socketcan.yaml",
+        "--plant-factory",
+        "tests.drivers.fakes:fake_plant_factory",
+        "--idle-exit-s",
+        "120",
+    ]
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    process = subprocess.Popen(
+        command, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
+    )
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=_lines, args=(process.stdout, lines), daemon=True).start()
+    try:
+        line = lines.get(timeout=READY_TIMEOUT_S)
+        assert line.startswith("sim-peer: ready"), line
+        yield process
+    finally:
+        process.send_signal(signal.SIGTERM)
+        process.wait(timeout=120)
+    assert process.returncode == 0
+
+
+def test_daemon_and_peer_processes(peer_process: subprocess.Popen[str]) -> None:
+    """Start-up by SDO and NMT, the enable sequence, 300 SYNC cycles of setpoints and feedback."""
+    config = load_config(REPO / "config/socketcan.yaml", check_stability=False)
+    period = 1.0 / config.runtime.rate_hz
+    with open_drivers(config) as drivers:
+        actuator, sensor = drivers.actuator, drivers.force_sensor
+        assert drivers.world is None and drivers.peer is None  # both live in the other process
+        start = actuator.read().position_rad
+        actuator.enable()
+        setpoint = np.array([0.0, 0.0, 12.0, -3.0, 0.0])
+        fresh = 0
+        for cycle in range(300):
+            state = actuator.read()
+            sample = sensor.read()
+            fresh += state.fresh and sample.fresh
+            actuator.write(setpoint if cycle < 200 else np.zeros(5), 2 * period)
+        state = actuator.read()
+        status = actuator.status
+    assert not status.faults, status.reason
+    assert fresh == 300
+    moved = state.position_rad - start
+    # 200 cycles at 12 rad/s behind a 25 ms lag, then 100 cycles of zero: ~20 rad and ~-5 rad.
+    assert moved[2] == pytest.approx(12.0 * 200 * period, rel=0.03)
+    assert moved[3] == pytest.approx(-3.0 * 200 * period, rel=0.03)
+    assert abs(state.velocity_rad_s).max() < 0.01
+    assert sample.ok, sample.reason
