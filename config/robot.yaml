@@ -100,7 +100,8 @@ drivers:
   can:
     interface: socketcan
     channel: can0            # CHANGE: your adapter (can0 via drivers/socketcan/80-can0.network)
-    bitrate: 1000000         # 1 Mbit/s: 5 drives + sensor at 120 Hz use about 15 % (benchmarks)
+    bitrate: 1000000         # 1 Mbit/s: 5 drives + sensor at 120 Hz load it about 21 %
+                             # (benchmarks/results_drivers.md)
     node_ids: [1, 2, 3, 4, 5]          # CHANGE: node id per motor, axis order
     eds_file: /etc/irb6-hil/irb6-axis-drive.eds   # CHANGE: the vendor's EDS of your drives
     pdo_setup: configure     # or verify, if the mapping is stored in the drives
