@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
+from benchmarks.bench_drivers import crc15, frame_bits, worst_case_bits
 from hypothesis import given
 from hypothesis import strategies as st
-
-from benchmarks.bench_drivers import crc15, frame_bits, worst_case_bits
 
 
 def test_worst_case_lengths() -> None:

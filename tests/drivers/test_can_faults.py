@@ -176,7 +176,7 @@ def test_wrong_length_frames(rig: Rig) -> None:
     """A TPDO of the wrong length is BAD_FRAME; a short sensor frame is the sensor's
     DECODE_ERROR."""
     rig.peer.send_raw(cia402.TPDO1_BASE + 16, b"\x01\x02\x03")  # the sensor's force frame id
-    statuses = rig.cycles(2) + [rig.drivers.force_sensor.read().status]
+    statuses = [*rig.cycles(2), rig.drivers.force_sensor.read().status]
     assert sum(1 for status in statuses if status & SensorStatus.DECODE_ERROR) == 1, statuses
     assert not rig.faults()
     rig.peer.send_raw(cia402.TPDO1_BASE + 3, b"\x01\x02")

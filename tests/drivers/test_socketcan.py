@@ -35,7 +35,7 @@ def _lines(stream: object, sink: queue.Queue[str]) -> None:
 
 @pytest.fixture
 def peer_process() -> Iterator[subprocess.Popen[str]]:
-    """``irb6-hil sim-peer`` on vcan0 in its own process, with the fake plant; stopped by SIGTERM."""
+    """``irb6-hil sim-peer`` on vcan0 in its own process with the fake plant; SIGTERM stops it."""
     reason = socketcan_skip_reason()
     if reason:
         pytest.skip(reason)
