@@ -17,6 +17,8 @@ COMMANDS: tuple[str, ...] = (
     "irb6_hil.commands.run",
     "irb6_hil.commands.control",
     "irb6_hil.commands.sim_peer",
+    "irb6_hil.commands.analyze",
+    "irb6_hil.commands.export",
 )
 
 

@@ -20,18 +20,24 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from irb6_hil.analysis.metrics import MetricsInput
 from irb6_hil.record.decode import loads
 from irb6_hil.record.mcap_scan import FileScan, LogFormatError, scan_file
 from irb6_hil.record.signals import (
     CHANNEL_CLAMPS_KEY,
     CHANNELS,
     COMMAND,
+    CONTROLLER,
     CYCLE_TOPICS,
     EVENTS,
     GAP,
+    LOG_ERROR,
     META_CONFIG,
     META_RUN,
     NAMESPACE,
+    SENSOR,
+    SETPOINT,
+    SUPERVISOR,
     TIMING,
 )
 
@@ -115,6 +121,54 @@ class RunLog:
             for name, column in flat_columns(topic, self.channels[topic]).items():
                 out[name] = column if take is None else column[take]
         return out
+
+    def metrics_input(self, force_setpoint_z_n: float | None = None) -> MetricsInput:
+        """The series ``analysis.metrics.compute_metrics`` needs, from the logged channels.
+
+        The force setpoint is the configured ``task.force_setpoint_n`` when the resolved config was
+        recorded, otherwise the logged setpoint on z at the first engaged cycle.
+        """
+        table = self.table([SENSOR, CONTROLLER, SETPOINT, SUPERVISOR])
+        engaged = table["controller.engaged.z"] != 0
+        if force_setpoint_z_n is None:
+            force_setpoint_z_n = self._force_setpoint(table, engaged)
+        force = np.column_stack([table[f"sensor.wrench.f{a}"] for a in "xyz"])
+        return MetricsInput(
+            time_s=table["t"],
+            force_n=force,
+            force_setpoint_z_n=force_setpoint_z_n,
+            phase=table["supervisor.phase"].astype(str),
+            engaged_z=engaged,
+        )
+
+    def _force_setpoint(self, table: Columns, engaged: npt.NDArray[np.bool_]) -> float:
+        config = self.config() or {}
+        value = config.get("task", {}).get("force_setpoint_n")
+        if isinstance(value, (int, float)):
+            return float(value)
+        setpoint = table["setpoint.force.z"]
+        index = int(np.argmax(engaged)) if engaged.any() else 0
+        return float(setpoint[index]) if setpoint.size else float("nan")
+
+    def timing_summary(self) -> dict[str, Any]:
+        """Wake-up latency and compute time percentiles (us), skipped slots, overruns, losses."""
+        timing = self.channels.get(TIMING)
+        out: dict[str, Any] = {"cycles": self.cycles}
+        if timing is None or not timing["log_time_ns"].size:
+            return out
+        for key, name in (("wake_latency", "wake_latency_us"), ("compute", "compute_us")):
+            values = timing[key] / 1e3
+            out[name] = {f"p{q:g}": float(np.percentile(values, q)) for q in (50, 90, 99, 99.9)} | {
+                "max": float(values.max())
+            }
+        out["skipped_slots"] = int(timing["skipped"].sum())
+        out["overruns"] = int(timing["overrun"].sum())
+        out["lost_cycles"] = sum(g.lost for g in self.gaps)
+        return out
+
+    def trips(self) -> list[LogEvent]:
+        """Safety trips (events named ``safety`` at ERROR or worse)."""
+        return [e for e in self.events if e.name == "safety" and e.level >= LOG_ERROR]
 
     def to_dataframe(self, topics: Sequence[str] | None = None) -> Any:
         """The wide table as a pandas DataFrame (needs pandas)."""
@@ -220,6 +274,14 @@ def load_log(
         "log_time_ns", np.zeros(0)).size else int(min(starts, default=0))  # fmt: skip
     for columns in channels.values():
         columns["t"] = (columns["log_time_ns"] - t0) * 1e-9
+    timing = channels.get(TIMING)
+    if timing is not None and timing["log_time_ns"].size:
+        # not logged: the scheduler passes (wake - previous wake) / 1e9, wake = deadline + latency
+        wake = timing["deadline"] + timing["wake_latency"]
+        period = np.empty(wake.size)
+        period[1:] = np.diff(wake) / 1e9
+        period[0] = np.nan
+        timing["period"] = period
     run = RunLog(
         files=[s.path for s in scans],
         channels=channels,

@@ -206,14 +206,16 @@ def write_run(
     pace: bool = False,
     wait_for_space: bool = True,
     on_cycle: Callable[[Recorder, int], None] | None = None,
+    mutate_block: Callable[[SyntheticBlock], None] | None = None,
     resolved_config_json: str = "{}",
     config_file: Path | None = None,
 ) -> WrittenRun:
     """Record ``cycles`` synthetic cycles through a real Recorder, timing every ``record()`` call.
 
-    ``pace`` runs at ``rate_hz`` on absolute deadlines (as the loop would); otherwise cycles go as fast
-    as possible, waiting for queue space unless ``wait_for_space`` is False (then a slow writer loses
-    cycles, as it would behind a real loop). The fake loop clock gives log times t0 + i * period.
+    ``pace`` runs at ``rate_hz`` on absolute deadlines (as the loop would); otherwise cycles go as
+    fast as possible, waiting for queue space unless ``wait_for_space`` is False (then a slow writer
+    loses cycles, as it would behind a real loop). ``mutate_block`` may alter each block's signals first
+    (tests inject NaN or out-of-range values). The fake loop clock gives log times t0 + i * period.
     """
     config = config or RecordConfig(directory=str(run_dir), per_run_directory=False)
     recorder = Recorder(
@@ -236,6 +238,8 @@ def write_run(
     next_wake = time.monotonic()
     limit = recorder.queue_capacity - 4
     for block in synthetic.blocks(cycles):
+        if mutate_block is not None:
+            mutate_block(block)
         for row in range(len(block.phase)):
             index = block.start + row
             if pace:

@@ -1,0 +1,107 @@
+"""`irb6-hil analyze LOG... [--json] [--plot DIR]`: the paper's metrics and loop timing of runs."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any, TextIO
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``analyze`` subcommand."""
+    parser = subparsers.add_parser(
+        "analyze",
+        help="metrics, timing and trips of recorded runs",
+        description="For every LOG (a .mcap file or the directory of a rotated run) print the "
+        "paper's metrics (computed by the same code as `irb6-hil sim`), the loop timing "
+        "percentiles, skipped slots, lost cycles and safety trips.",
+    )
+    parser.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="one run per argument")
+    parser.add_argument(
+        "--json", action="store_true", help="one JSON object per run and line (JSON Lines)"
+    )
+    parser.add_argument("--plot", type=Path, metavar="DIR", help="write PNG figures into DIR")
+    parser.add_argument("--validate-crcs", action="store_true", help="check chunk CRCs")
+    parser.set_defaults(handler=run)
+
+
+class Progress:
+    """A small progress bar on stderr, shown only for more than one log."""
+
+    def __init__(self, total: int, stream: TextIO = sys.stderr) -> None:
+        self.total = total
+        self.stream = stream
+        self.enabled = total > 1
+
+    def step(self, done: int, label: str) -> None:
+        """Show ``done`` of ``total`` with ``label``."""
+        if not self.enabled:
+            return
+        width = 24
+        filled = width * done // self.total
+        bar = "#" * filled + "." * (width - filled)
+        end = "\r" if self.stream.isatty() and done < self.total else "\n"
+        self.stream.write(f"[{bar}] {done}/{self.total} {label}{end}")
+        self.stream.flush()
+
+
+def analyse(path: Path, plot_dir: Path | None, validate_crcs: bool) -> dict[str, Any]:
+    """Everything ``analyze`` reports about one run, as JSON values."""
+    from irb6_hil.analysis.loader import load_log
+    from irb6_hil.analysis.metrics import compute_metrics
+
+    log = load_log(path, validate_crcs=validate_crcs)
+    result: dict[str, Any] = {"log": str(path), "truncated": log.truncated}
+    if log.cycles:
+        result.update(compute_metrics(log.metrics_input()).as_dict())
+    result["timing"] = log.timing_summary()
+    result["trips"] = [{"t": e.t, "message": e.message} for e in log.trips()]
+    if plot_dir is not None and log.cycles:
+        from irb6_hil.analysis.plots import write_plots
+
+        stem = path.stem if path.is_file() else path.name
+        result["plots"] = [str(p) for p in write_plots(log, plot_dir, stem)]
+    return result
+
+
+def format_text(result: dict[str, Any]) -> str:
+    """The metrics table (as ``sim`` prints it), then timing and trips."""
+    from irb6_hil.analysis.metrics import ROWS, PaperMetrics, format_table
+
+    lines = []
+    title = result["log"] + (" (truncated)" if result["truncated"] else "")
+    keys = [key for key, _label, _unit in ROWS]
+    if all(k in result for k in keys):
+        values: dict[str, Any] = {k: math.nan if result[k] is None else result[k] for k in keys}
+        lines.append(format_table(PaperMetrics(**values), title=title))
+    else:
+        lines.append(f"{title}: no cycles")
+    timing = result["timing"]
+    for key, label in (("wake_latency_us", "wake-up latency"), ("compute_us", "compute time")):
+        if key in timing:
+            p = timing[key]
+            text = "  ".join(f"{q} {p[q]:.0f}" for q in ("p50", "p99", "p99.9", "max"))
+            lines.append(f"  {label + ' [us]':<42} {text}")
+    for key, label in (("skipped_slots", "skipped slots"), ("overruns", "overruns"),
+                       ("lost_cycles", "cycles lost by the recorder")):  # fmt: skip
+        if key in timing:
+            lines.append(f"  {label:<42} {timing[key]:>10d}")
+    lines.append(f"  {'safety trips':<42} {len(result['trips']):>10d}")
+    lines += [f"    {trip['t']:9.3f} s  {trip['message']}" for trip in result["trips"]]
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``irb6-hil analyze``."""
+    progress = Progress(len(args.logs))
+    for done, path in enumerate(args.logs, start=1):
+        result = analyse(path, args.plot, args.validate_crcs)
+        progress.step(done, path.name)
+        if args.json:
+            print(json.dumps(result, sort_keys=True))
+        else:
+            print(format_text(result))
+    return 0
