@@ -276,3 +276,26 @@ def test_hammering_the_socket_does_not_cost_the_loop_a_deadline(tmp_path: Path) 
     assert cycles >= 100
     assert skipped == 0, f"skipped slots in every window: {windows}; {daemon.scheduler.stats()}"
     assert {name for name, _ in cycle.commands} <= {"start", "tare"}
+
+
+def test_a_command_waiting_at_shutdown_gets_an_answer(tmp_path: Path) -> None:
+    """A command still queued when the daemon shuts down is answered "shutting down", not
+    left hanging until the client's timeout."""
+    config = runtime_config(tmp_path, control_socket={"reply_timeout_s": 30.0})
+    queue = CommandQueue()
+    server = ControlSocketServer(config, lambda: {"state": "IDLE"}, queue)
+    server.start()
+    replies: list[dict[str, Any]] = []
+    client = threading.Thread(
+        target=lambda: replies.append(send_request(config.socket_path, "stop", timeout_s=10.0))
+    )
+    try:
+        client.start()
+        assert wait_for(lambda: queue._items, 5.0)  # the command is queued, nobody drains
+    finally:
+        started = time.monotonic()
+        server.stop()
+        client.join(10.0)
+        queue.close()
+    assert replies == [{"ok": False, "error": "the daemon is shutting down"}]
+    assert time.monotonic() - started < 5.0

@@ -108,6 +108,10 @@ class CommandQueue:
                 os.close(fd)
         self._read_fd = self._write_fd = -1
 
+    def wake(self) -> None:
+        """Make the wake-up pipe readable (any thread)."""
+        self._wake()
+
     def _wake(self) -> None:
         # a full pipe means a wake-up is already pending; a closed one, shutdown
         with contextlib.suppress(OSError):

@@ -92,8 +92,9 @@ class ControlSocketServer:
 
     def stop(self, timeout_s: float = 2.0) -> None:
         """Answer what is pending, close every connection, remove the socket file. Idempotent."""
-        self._stop.set()
         self._commands.fail_all("the daemon is shutting down")
+        self._stop.set()
+        self._commands.wake()
         if self._thread is not None:
             self._thread.join(timeout_s)
             self._thread = None
@@ -176,6 +177,7 @@ class ControlSocketServer:
                 else:
                     self._on_client_event(key.data, mask)
             self._housekeeping()
+        self._housekeeping()  # deliver the replies that fail_all() gave at shutdown
 
     def _select_timeout(self) -> float | None:
         """Until the next pending reply, idle or linger deadline; None (block) with no clients,
