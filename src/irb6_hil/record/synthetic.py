@@ -214,8 +214,9 @@ def write_run(
 
     ``pace`` runs at ``rate_hz`` on absolute deadlines (as the loop would); otherwise cycles go as
     fast as possible, waiting for queue space unless ``wait_for_space`` is False (then a slow writer
-    loses cycles, as it would behind a real loop). ``mutate_block`` may alter each block's signals first
-    (tests inject NaN or out-of-range values). The fake loop clock gives log times t0 + i * period.
+    loses cycles, as it would behind a real loop). ``mutate_block`` may alter each block's signals
+    first (tests inject NaN or out-of-range values). The fake loop clock gives log times
+    t0 + i * period.
     """
     config = config or RecordConfig(directory=str(run_dir), per_run_directory=False)
     recorder = Recorder(
