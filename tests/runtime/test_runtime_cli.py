@@ -180,3 +180,23 @@ def test_benchmark_smoke_run_writes_a_results_table(tmp_path: Path) -> None:
     assert bench_runtime.main(argv) == 0
     text = out.read_text()
     assert "per-cycle compute p50 / p99 / max" in text and "1000 Hz for" in text
+
+
+def test_status_text_shows_a_nested_trip_and_subsystem_states() -> None:
+    """The readable status finds the last trip at the top level or in the safety section and
+    lists the states of nested subsystems."""
+    from irb6_hil.commands.control import format_status
+
+    reply = {
+        "ok": True,
+        "state": "FAULT",
+        "phase": "approach",
+        "runtime": {"cycles": 10, "rate_hz": 120.0, "latency": {}, "compute": {}},
+        "safety": {"state": "FAULT", "last_trip": {"reason": "workspace", "category": 1,
+                                                    "message": "z outside"}},
+        "actuator": {"state": "disabled"},
+    }  # fmt: skip
+    text = format_status(reply)
+    assert "last trip      workspace (category 1): z outside" in text
+    assert "actuator       disabled" in text and "state          FAULT (approach)" in text
+    assert "last trip      none" in format_status({"ok": True, "runtime": {}})

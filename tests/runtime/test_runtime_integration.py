@@ -19,6 +19,7 @@ from typing import Any
 import pytest
 from runtime_helpers import wait_for
 
+from irb6_hil.commands.control import last_trip
 from irb6_hil.errors import ControlSocketError
 from irb6_hil.runtime.control_client import ControlClient
 
@@ -54,6 +55,13 @@ def _status(client: ControlClient) -> dict[str, Any]:
     reply = client.request("status")
     assert reply["ok"], reply
     return reply
+
+
+def _moving(client: ControlClient) -> bool:
+    """True once something is commanded; a trip instead fails at once with its reason."""
+    status = _status(client)
+    assert status["state"] != "FAULT", f"tripped instead of moving: {last_trip(status)}"
+    return bool(status["max_abs_command"] > 0.0)
 
 
 def _ready(sock: str) -> bool:
@@ -111,7 +119,7 @@ def test_daemon_on_the_simulator_idle_start_status_stop_sigterm(tmp_path: Path) 
             assert idle["state"] == "IDLE" and idle["max_abs_command"] == 0.0
             rate_hz = idle["runtime"]["rate_hz"]
             assert client.request("start")["ok"]
-            assert wait_for(lambda: _status(client)["max_abs_command"] > 0.0, 20.0)
+            assert wait_for(lambda: _moving(client), 20.0)
             running = _status(client)
             assert running["state"] == "RUNNING" and running.get("phase")
             assert running["runtime"]["cycles"] > idle["runtime"]["cycles"]
@@ -137,7 +145,7 @@ def test_sigterm_while_running_is_a_controlled_stop(tmp_path: Path) -> None:
         assert wait_for(lambda: _ready(sock) or proc.poll() is not None, 60.0)
         with ControlClient(sock) as client:
             assert client.request("start")["ok"]
-            assert wait_for(lambda: _status(client)["max_abs_command"] > 0.0, 20.0)
+            assert wait_for(lambda: _moving(client), 20.0)
         code, events, stderr = _finish(proc)
     finally:
         if proc.poll() is None:

@@ -72,6 +72,26 @@ def _us(summary: Any, key: str) -> str:
     return f"{summary[key]:.0f} us"
 
 
+def last_trip(reply: dict[str, Any]) -> Any:
+    """The last trip: top-level ``last_trip`` or the safety section's."""
+    trip = reply.get("last_trip")
+    safety = reply.get("safety")
+    if trip is None and isinstance(safety, dict):
+        trip = safety.get("last_trip")
+    return trip
+
+
+def _trip_text(trip: Any) -> str:
+    if not trip:
+        return "none"
+    if isinstance(trip, dict):
+        reason, message = trip.get("reason", "?"), trip.get("message", "")
+        category = trip.get("category")
+        cat = f" (category {category})" if category is not None else ""
+        return f"{reason}{cat}: {message}" if message else f"{reason}{cat}"
+    return str(trip)
+
+
 def format_status(reply: dict[str, Any]) -> str:
     """Readable lines for a status reply."""
     runtime = reply.get("runtime", {})
@@ -88,14 +108,18 @@ def format_status(reply: dict[str, Any]) -> str:
         f"max {_us(latency, 'max_us')}",
         f"compute        p50 {_us(compute, 'p50_us')}  p99 {_us(compute, 'p99_us')}  "
         f"max {_us(compute, 'max_us')}",
-        f"last trip      {reply.get('last_trip') or 'none'}",
+        f"last trip      {_trip_text(last_trip(reply))}",
     ]
     if "max_abs_command" in reply:
         lines.append(f"command        max |v| {reply['max_abs_command']:.4g} m/s")
     shown = {"ok", "state", "phase", "runtime", "last_trip", "max_abs_command", "command"}
     for key, value in reply.items():
-        if key not in shown and isinstance(value, str | int | float | bool):
+        if key in shown:
+            continue
+        if isinstance(value, str | int | float | bool):
             lines.append(f"{key:<14} {value}")
+        elif isinstance(value, dict) and isinstance(value.get("state"), str):
+            lines.append(f"{key:<14} {value['state']}")  # a subsystem's own state
     realtime = runtime.get("realtime", {})
     if realtime.get("warnings"):
         lines.append("real-time      not applied: " + ", ".join(realtime["warnings"]))
