@@ -37,6 +37,7 @@ from irb6_hil.drivers.base import (
     MotorState,
     SensorStatus,
 )
+from irb6_hil.drivers.faults import force_axes
 from irb6_hil.drivers.registry import Backend, DriverContext
 from irb6_hil.drivers.world import SimWorld
 from irb6_hil.errors import DriverIOError
@@ -45,6 +46,7 @@ if TYPE_CHECKING:
     from irb6_hil.config.schema import Irb6Config
 
 _TARE_CONVERSIONS = 8
+_FEEDBACK_MISSING_CYCLES = 3  # cycles without a counter reading before FEEDBACK_MISSING
 _DROPPED = "A/D sample dropped"
 _SATURATED = "A/D channel at the end of its range"
 _NONFINITE = "non-finite value injected"
@@ -91,6 +93,7 @@ class SimDaqForceSensor(ForceSensor):
         self._adc_noise_v = daq.adc_noise_v
         self._units_per_count = self._lsb_v * self._full_scale / daq.sensor_volts_full_scale
         self._volts_per_newton = daq.sensor_volts_full_scale / float(self._full_scale[:3].max())
+        self._volts_fs = daq.sensor_volts_full_scale
         self._rng = np.random.default_rng(config.drivers.sim.seed + 1)
         self._offset = np.zeros(6)
         self._outputs: AnalogSensorOutputs | None = None
@@ -99,6 +102,8 @@ class SimDaqForceSensor(ForceSensor):
         self._burst_left = 0
         self._drop_left = 0
         self._nonfinite_left = 0
+        self._extra_noise_v = np.zeros(6)  # windowed noise bursts, per channel
+        self._nan_axes: list[int] = []
 
     def _open(self) -> None:
         self._outputs = AnalogSensorOutputs(self._config, self._world.period_s)
@@ -112,11 +117,12 @@ class SimDaqForceSensor(ForceSensor):
     def _convert(self) -> IntArray:
         """One conversion of all six channels."""
         assert self._outputs is not None
-        std = self._adc_noise_v
+        burst = 0.0
         if self._burst_left > 0:
             self._burst_left -= 1
-            std = math.hypot(std, self._burst_std_v)
-        volts = self._outputs.volts + self._rng.normal(0.0, std, 6)
+            burst = self._burst_std_v
+        std = np.sqrt(self._adc_noise_v**2 + burst**2 + self._extra_noise_v**2)
+        volts = self._outputs.volts + self._rng.normal(0.0, 1.0, 6) * std
         counts = np.clip(np.rint(volts / self._lsb_v), self._count_min, self._count_max)
         raw: IntArray = counts.astype(np.int64)
         for axis, value in self._stuck.items():
@@ -135,6 +141,9 @@ class SimDaqForceSensor(ForceSensor):
         if self._nonfinite_left > 0:
             self._nonfinite_left -= 1
             wrench[:] = np.nan
+            reason = reason or _NONFINITE
+        elif self._nan_axes:
+            wrench[self._nan_axes] = np.nan
             reason = reason or _NONFINITE
         return ForceSample(wrench, raw, self._clock(), True, status, reason)
 
@@ -164,6 +173,36 @@ class SimDaqForceSensor(ForceSensor):
         """Remove every injected sensor fault."""
         self._stuck.clear()
         self._burst_left = self._drop_left = self._nonfinite_left = 0
+        self._extra_noise_v[:] = 0.0
+        self._nan_axes = []
+
+    fault_kinds = frozenset(
+        {"freeze_force", "nan_force", "force_noise_burst", "drop_sensor_sample"}
+    )
+
+    def inject(self, kind: str, axis: int | None, value: float | None, on: bool) -> bool:
+        """Start (``on``) or end a scheduled fault (irb6_hil.sim.faults kinds); False if unknown."""
+        axes = force_axes(axis)
+        if kind == "freeze_force":
+            current = self._convert()
+            for channel in axes:
+                if on:
+                    self._stuck[channel] = int(current[channel])
+                else:
+                    self._stuck.pop(channel, None)
+        elif kind == "nan_force":
+            kept = [channel for channel in self._nan_axes if channel not in axes]
+            self._nan_axes = sorted(kept + list(axes)) if on else kept
+        elif kind == "force_noise_burst":
+            for channel in axes:
+                volts_per_unit = self._volts_fs / self._full_scale[channel]
+                self._extra_noise_v[channel] = (value or 0.0) * volts_per_unit if on else 0.0
+        elif kind == "drop_sensor_sample":
+            if on:
+                self.drop_next_sample(int(value or 1))
+        else:
+            return False
+        return True
 
 
 class SimDaqActuator(Actuator):
@@ -189,6 +228,8 @@ class SimDaqActuator(Actuator):
         self._position_counts = np.zeros(n_axes, dtype=np.int64)
         self._glitch = np.zeros(n_axes, dtype=np.int64)
         self._amplifier_fault: dict[int, str] = {}
+        self._feedback_dropped: set[int] = set()
+        self._missing = np.zeros(n_axes, dtype=np.int64)
         self.dac_saturations = 0
 
     def _absolute_counts(self) -> IntArray:
@@ -233,6 +274,8 @@ class SimDaqActuator(Actuator):
         stepped = not self._first_read
         self._first_read = self._wrote = False
         counter = self._absolute_counts() % self._modulus
+        for axis in self._feedback_dropped:  # no new count from these axes this cycle
+            counter[axis] = self._counter_last[axis]
         half = self._modulus // 2
         delta = (counter - self._counter_last + half) % self._modulus - half
         self._counter_last = counter
@@ -244,7 +287,19 @@ class SimDaqActuator(Actuator):
             velocity = np.zeros(self.n_axes)
         for axis, reason in self._amplifier_fault.items():
             self.set_fault(ActuatorFault.DRIVE_FAULT, f"axis {axis + 1}: {reason}")
-        return MotorState(position, velocity, self._clock(), True, False, False, "")
+        fresh = not self._feedback_dropped
+        if self._feedback_dropped or self._missing.any():
+            self._count_missing()
+        return MotorState(position, velocity, self._clock(), fresh, False, False, "")
+
+    def _count_missing(self) -> None:
+        for axis in range(self.n_axes):
+            self._missing[axis] = self._missing[axis] + 1 if axis in self._feedback_dropped else 0
+            if self._missing[axis] == _FEEDBACK_MISSING_CYCLES:
+                self.set_fault(
+                    ActuatorFault.FEEDBACK_MISSING,
+                    f"axis {axis + 1}: no encoder feedback for {_FEEDBACK_MISSING_CYCLES} cycles",
+                )
 
     def _expire(self) -> None:
         self._output = np.zeros(self.n_axes)
@@ -275,6 +330,25 @@ class SimDaqActuator(Actuator):
     def inject_encoder_glitch(self, axis: int, counts: int) -> None:
         """The counter of ``axis`` gains ``counts`` spurious counts (a lasting position error)."""
         self._glitch[axis] += counts
+
+    fault_kinds = frozenset({"drive_fault", "encoder_glitch", "drop_tpdo"})
+
+    def inject(self, kind: str, axis: int | None, value: float | None, on: bool) -> bool:
+        """Start (``on``) or end a scheduled fault (irb6_hil.sim.faults kinds); False if unknown."""
+        axes = range(self.n_axes) if axis is None else (axis,)
+        for index in axes:
+            if kind == "drive_fault" and on:
+                self.inject_drive_fault(index, "amplifier fault (scheduled)")
+            elif kind == "encoder_glitch" and on:
+                self.inject_encoder_glitch(index, int(value or 0))
+            elif kind == "drop_tpdo":
+                if on:
+                    self._feedback_dropped.add(index)
+                else:
+                    self._feedback_dropped.discard(index)
+            elif kind not in self.fault_kinds:
+                return False
+        return True
 
 
 class SimDaqBackend(Backend):

@@ -29,6 +29,7 @@ from canopen.nmt import NmtSlave
 from canopen.sdo.exceptions import SdoAbortedError
 
 from irb6_hil.drivers.can import cia402, frames
+from irb6_hil.drivers.faults import force_axes
 from irb6_hil.drivers.world import FloatArray, SimWorld
 from irb6_hil.errors import DriverInitError
 
@@ -74,6 +75,7 @@ class PeerDrive:
         self.heartbeat = True
         self.drop_tpdo = 0
         self.error_code = 0
+        self.position_offset = 0  # encoder glitches, counts
         self.node.add_read_callback(self._on_read)
         self.node.add_write_callback(self._on_write)
 
@@ -119,6 +121,65 @@ class PeerDrive:
             self.last_rpdo_step = step
 
 
+class PeerSensor:
+    """The CAN force sensor: noise and filter lag on the plant's wrench, two frames per SYNC."""
+
+    fault_kinds = frozenset({"freeze_force", "force_noise_burst", "drop_sensor_sample"})
+
+    def __init__(self, config: Irb6Config, period_s: float) -> None:
+        can_config, drivers = config.drivers.can, config.drivers
+        self._ids = (can_config.sensor.force_id, can_config.sensor.moment_id)
+        self._counts_per_unit = 16384.0 / np.asarray(drivers.sensor.full_scale, dtype=np.float64)
+        sim = drivers.sim
+        self._noise = np.array([sim.force_noise_std_n] * 3 + [sim.moment_noise_std_nm] * 3)
+        self._extra = np.zeros(6)
+        cutoff = config.plant.sensor.lag_cutoff_hz
+        self._alpha = 1.0 - math.exp(-2.0 * math.pi * cutoff * period_s)
+        self._rng = np.random.default_rng(sim.seed + 3)
+        self._state: FloatArray | None = None
+        self._held: dict[int, float] = {}
+        self.counter = 0
+        self.counter_frozen = False
+        self.drop = 0
+
+    def update(self, true: FloatArray) -> list[tuple[int, bytes]]:
+        """One SYNC: the frames to send (none while frames are dropped)."""
+        std = np.hypot(self._noise, self._extra)
+        noisy = true + self._rng.normal(0.0, 1.0, 6) * std
+        state = noisy if self._state is None else self._state + self._alpha * (noisy - self._state)
+        for channel, value in self._held.items():
+            state[channel] = value
+        self._state = state
+        if self.drop > 0:
+            self.drop -= 1
+            return []
+        if not self.counter_frozen:
+            self.counter = (self.counter + 1) & 0xFFFF
+        counts = [int(value) for value in np.rint(state * self._counts_per_unit)]
+        force = frames.encode_sensor((counts[0], counts[1], counts[2]), self.counter)
+        moment = frames.encode_sensor((counts[3], counts[4], counts[5]), self.counter)
+        return [(self._ids[0], force), (self._ids[1], moment)]
+
+    def inject(self, kind: str, axis: int | None, value: float | None, on: bool) -> bool:
+        """Start (``on``) or end a scheduled sensor fault; NaN cannot travel in int16 counts."""
+        channels = force_axes(axis)
+        if kind == "freeze_force":
+            for channel in channels:
+                if on and self._state is not None:
+                    self._held[channel] = float(self._state[channel])
+                else:
+                    self._held.pop(channel, None)
+        elif kind == "force_noise_burst":
+            for channel in channels:
+                self._extra[channel] = (value or 0.0) if on else 0.0
+        elif kind == "drop_sensor_sample":
+            if on:
+                self.drop = int(value or 1)
+        else:
+            return False
+        return True
+
+
 class BusPeer:
     """The drives, the force sensor and the plant; see the module docstring."""
 
@@ -148,21 +209,7 @@ class BusPeer:
         if len(ids) != motors:
             raise DriverInitError(f"sim-peer: {len(ids)} drive node ids for {motors} motors")
         self.drives = [PeerDrive(node_id, eds) for node_id in ids]
-        sensor = config.drivers.sensor
-        self._sensor_ids = (can_config.sensor.force_id, can_config.sensor.moment_id)
-        self._counts_per_unit = 16384.0 / np.asarray(sensor.full_scale, dtype=np.float64)
-        self._sensor_noise = np.array(
-            [config.drivers.sim.force_noise_std_n] * 3
-            + [config.drivers.sim.moment_noise_std_nm] * 3
-        )
-        self._sensor_alpha = 1.0 - math.exp(
-            -2.0 * math.pi * config.plant.sensor.lag_cutoff_hz * world.period_s
-        )
-        self._rng = np.random.default_rng(config.drivers.sim.seed + 3)
-        self._sensor_state: FloatArray | None = None
-        self._sensor_counter = 0
-        self._sensor_frozen = False
-        self._sensor_drop = 0
+        self.sensor_faults = PeerSensor(config, world.period_s)
         self._lock = threading.RLock()
         self.network: canopen.Network | None = None
         self.syncs = 0
@@ -242,7 +289,8 @@ class BusPeer:
         position = np.asarray(world.plant.motor_position_rad) * self._counts_per_rad
         velocity = np.asarray(world.plant.motor_velocity_rad_s) * self._counts_per_rad
         for axis, drive in enumerate(self.drives):
-            drive.values[cia402.POSITION_ACTUAL] = _int32(math.floor(position[axis]))
+            counts = math.floor(position[axis]) + drive.position_offset
+            drive.values[cia402.POSITION_ACTUAL] = _int32(counts)
             drive.values[cia402.VELOCITY_ACTUAL] = _int32(round(velocity[axis]))
             self._transmit(drive, world.steps)
         self._send_sensor(world)
@@ -289,26 +337,13 @@ class BusPeer:
             network.send_message(cia402.HEARTBEAT_BASE + drive.node.id, bytes([drive.nmt_code]))
 
     def _send_sensor(self, world: SimWorld) -> None:
-        true = np.asarray(world.plant.contact_wrench_sensor(), dtype=np.float64)
-        noisy = true + self._rng.normal(0.0, 1.0, 6) * self._sensor_noise
-        state = self._sensor_state
-        self._sensor_state = (
-            noisy if state is None else state + self._sensor_alpha * (noisy - state)
+        sensor, network = self.sensor_faults, self.network
+        frames_out = sensor.update(
+            np.asarray(world.plant.contact_wrench_sensor(), dtype=np.float64)
         )
-        if self._sensor_drop > 0 or self.network is None:
-            self._sensor_drop = max(0, self._sensor_drop - 1)
-            return
-        if not self._sensor_frozen:
-            self._sensor_counter = (self._sensor_counter + 1) & 0xFFFF
-        counts = np.rint(self._sensor_state * self._counts_per_unit)
-        force = (int(counts[0]), int(counts[1]), int(counts[2]))
-        moment = (int(counts[3]), int(counts[4]), int(counts[5]))
-        self.network.send_message(
-            self._sensor_ids[0], frames.encode_sensor(force, self._sensor_counter)
-        )
-        self.network.send_message(
-            self._sensor_ids[1], frames.encode_sensor(moment, self._sensor_counter)
-        )
+        if network is not None:
+            for cob_id, data in frames_out:
+                network.send_message(cob_id, data)
 
     # Fault hooks (any thread).
     def inject_drive_fault(self, axis: int, code: int = cia402.EMCY_OVERCURRENT) -> None:
@@ -351,8 +386,27 @@ class BusPeer:
 
     def freeze_sensor_counter(self, frozen: bool = True) -> None:
         """The sensor's frames keep coming with a counter that no longer advances."""
-        self._sensor_frozen = frozen
+        self.sensor_faults.counter_frozen = frozen
 
     def drop_sensor_frames(self, cycles: int) -> None:
         """No force/moment frames for the next ``cycles`` SYNCs."""
-        self._sensor_drop = cycles
+        self.sensor_faults.drop = cycles
+
+    fault_kinds = frozenset({"drop_tpdo", "heartbeat_loss", "drive_fault", "encoder_glitch"})
+
+    def inject(self, kind: str, axis: int | None, value: float | None, on: bool) -> bool:
+        """Start (``on``) or end a scheduled drive fault (irb6_hil.sim.faults kinds)."""
+        if kind not in self.fault_kinds:
+            return False
+        for index in range(len(self.drives)) if axis is None else (axis,):
+            drive = self.drives[index]
+            if kind == "drop_tpdo":
+                drive.drop_tpdo = 10**9 if on else 0
+            elif kind == "heartbeat_loss":
+                drive.heartbeat = not on
+            elif kind == "drive_fault" and on:
+                self.inject_drive_fault(index)
+            elif kind == "encoder_glitch" and on:
+                with self._lock:
+                    drive.position_offset += int(value or 0)
+        return True

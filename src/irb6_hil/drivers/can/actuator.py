@@ -199,7 +199,12 @@ class CanActuator(Actuator):
         return self._tpdo1_sync[axis] == count and self._tpdo2_sync[axis] == count
 
     def _all_answered(self) -> bool:
-        return all(self._answered(axis) for axis in range(self.n_axes))
+        """All drives answered the last SYNC, except those already missing for N cycles (the
+        loop is not held up by a drive that is known to be silent)."""
+        limit = self._config.feedback_missing_cycles
+        return all(
+            self._answered(axis) or self._missing[axis] >= limit for axis in range(self.n_axes)
+        )
 
     # Per cycle.
     def _emit(self) -> None:

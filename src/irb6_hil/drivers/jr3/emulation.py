@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from irb6_hil.drivers.config import Jr3Config, SensorConfig, SimSensorConfig
+from irb6_hil.drivers.faults import force_axes
 from irb6_hil.drivers.jr3 import layout
 from irb6_hil.drivers.jr3.layout import WordMemory
 from irb6_hil.drivers.jr3.reader import decode_full_scale, encode_full_scale
@@ -69,6 +70,7 @@ class Jr3Emulator:
         self._burst_std = 0.0
         self._burst_left = 0
         self._drop_left = 0
+        self._extra_std = np.zeros(6)  # windowed noise bursts, per channel
         self._initialise_memory()
 
     def _initialise_memory(self) -> None:
@@ -108,7 +110,7 @@ class Jr3Emulator:
         self.service()
 
     def _process(self, true: np.ndarray) -> None:
-        std = self._noise
+        std = np.hypot(self._noise, self._extra_std)
         if self._burst_left > 0:
             self._burst_left -= 1
             std = np.hypot(std, self._burst_std)
@@ -223,3 +225,27 @@ class Jr3Emulator:
             self._frozen = False
             self._stuck.clear()
             self._burst_left = self._drop_left = 0
+            self._extra_std[:] = 0.0
+
+    # NaN cannot be produced: the DSP's data are integer counts.
+    fault_kinds = frozenset({"freeze_force", "force_noise_burst", "drop_sensor_sample"})
+
+    def inject(self, kind: str, axis: int | None, value: float | None, on: bool) -> bool:
+        """Start (``on``) or end a scheduled fault (irb6_hil.sim.faults kinds); False if unknown."""
+        axes = force_axes(axis)
+        with self._lock:
+            if kind == "freeze_force":
+                for channel in axes:
+                    if on:
+                        self._stuck[channel] = float(self._filters[0, channel])
+                    else:
+                        self._stuck.pop(channel, None)
+            elif kind == "force_noise_burst":
+                for channel in axes:
+                    self._extra_std[channel] = (value or 0.0) if on else 0.0
+            elif kind == "drop_sensor_sample":
+                if on:
+                    self._drop_left = int(value or 1)
+            else:
+                return False
+        return True
