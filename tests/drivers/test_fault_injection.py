@@ -90,7 +90,8 @@ def test_sensor_faults(drivers: Drivers) -> None:
     assert len({int(run.raw[i][2]) for i in after}) > 1
     noisy = [run.wrench[i][0] for i in run.window(0.40, 0.60)]
     quiet = [run.wrench[i][0] for i in run.window(0.62, 0.70)]
-    assert np.std(noisy) > 5.0 > 1.0 > np.std(quiet)
+    assert np.std(noisy) > 5.0
+    assert np.std(quiet) < 1.0
     around = [run.sensor_fresh[i] for i in run.window(0.69, 0.70 + 5.5 * PERIOD)]
     assert "".join("x" if fresh else "." for fresh in around).count("..") == 1
     assert around.count(False) == 2
