@@ -51,7 +51,8 @@ class Adaptation:
         # Rows: 1, e, e'. The controller writes the error rows in place every cycle; q times this
         # gives the drivers q, q e, q e' in one multiplication.
         self.signals = np.ones((3, 3))
-        self.at_bound = np.zeros(3, dtype=bool)
+        self.at_bound = np.zeros(3, dtype=bool)  # any parameter of the axis held at a bound
+        self.f_at_bound = np.zeros(3, dtype=bool)  # f itself held at a bound
         self._update_integral_bounds()
 
     def _update_integral_bounds(self) -> None:
@@ -84,4 +85,6 @@ class Adaptation:
         np.copyto(self.integrals, integrals, where=active)
         np.copyto(self.previous, drivers, where=active)
         np.copyto(self.params, clamped, where=active)
-        np.logical_and((raw != clamped).any(axis=0), active, out=self.at_bound)
+        held = raw != clamped
+        np.logical_and(held.any(axis=0), active, out=self.at_bound)
+        np.logical_and(held[F], active, out=self.f_at_bound)

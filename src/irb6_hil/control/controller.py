@@ -75,6 +75,7 @@ class ControlOutput:
     contact: BoolArray  # force above the contact threshold (hysteresis)
     engaged: BoolArray  # in force control since first contact
     at_bound: BoolArray  # an adaptive parameter is held at a projection bound
+    f_at_bound: BoolArray  # f itself is held at its bound: the setpoint force is out of reach
 
 
 def _all_finite(values: FloatArray) -> bool:
@@ -117,6 +118,7 @@ class AdaptiveImpedanceController:
             contact=np.zeros(3, dtype=bool),
             engaged=np.zeros(3, dtype=bool),
             at_bound=adaptation.at_bound,
+            f_at_bound=adaptation.f_at_bound,
         )
         self.reset()
 
@@ -198,6 +200,7 @@ class AdaptiveImpedanceController:
             self._adaptation.step(out.q, engaged, dt_s)
         else:
             out.at_bound[:] = False
+            out.f_at_bound[:] = False
 
         # On engaged axes the path is frozen at f(0); elsewhere it is the task's path.
         free = 1.0 - mask

@@ -1,0 +1,54 @@
+"""The few per-cycle series a task's metrics need, kept in memory while the task runs.
+
+Preallocated for the longest the task can take; when the task ends the daemon computes the same
+metrics ``irb6-hil sim`` prints (``analysis.metrics``) and puts them in its status.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from irb6_hil.analysis.metrics import MetricsInput, PaperMetrics, compute_metrics
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class TaskMetricsTrace:
+    """Time, measured force, phase and contact of every cycle of one task run."""
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self.time_s = np.zeros(capacity)
+        self.force_n = np.zeros((capacity, 3))
+        self.phase = np.full(capacity, "", dtype="<U8")
+        self.engaged_z = np.zeros(capacity, dtype=bool)
+        self.count = 0
+
+    def clear(self) -> None:
+        """Forget the previous task."""
+        self.count = 0
+
+    def append(self, time_s: float, force_n: FloatArray, phase: str, engaged_z: bool) -> None:
+        """One cycle (per cycle; cycles past the capacity are not kept)."""
+        index = self.count
+        if index >= self.capacity:
+            return
+        self.time_s[index] = time_s
+        self.force_n[index] = force_n
+        self.phase[index] = phase
+        self.engaged_z[index] = engaged_z
+        self.count = index + 1
+
+    def metrics(self, force_setpoint_z_n: float) -> PaperMetrics:
+        """The paper metrics of the cycles kept (not real-time)."""
+        n = self.count
+        return compute_metrics(
+            MetricsInput(
+                time_s=self.time_s[:n].copy(),
+                force_n=self.force_n[:n].copy(),
+                force_setpoint_z_n=force_setpoint_z_n,
+                phase=self.phase[:n].copy(),
+                engaged_z=self.engaged_z[:n].copy(),
+            )
+        )
