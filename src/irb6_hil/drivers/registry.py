@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 from irb6_hil.drivers.base import Actuator, ForceSensor
 from irb6_hil.drivers.world import PlantFactory, SimWorld, default_plant_factory
-from irb6_hil.errors import DriverError, DriverInitError
+from irb6_hil.errors import DriverInitError
 
 if TYPE_CHECKING:
     from irb6_hil.config.schema import Irb6Config
@@ -221,7 +221,7 @@ def open_drivers(
                 f"force sensor {config.drivers.force_sensor!r} needs a simulated world that the "
                 f"actuator steps: use actuator 'sim-daq' or 'can' with in_process_peer"
             )
-    except DriverError:
+    except BaseException:  # release what was opened, whatever failed; the error propagates
         for driver in reversed(opened):
             driver.close()
         context.close()

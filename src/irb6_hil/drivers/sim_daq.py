@@ -285,7 +285,8 @@ class SimDaqActuator(Actuator):
             velocity = delta / self._counts_per_rad / self._world.period_s
         else:
             velocity = np.zeros(self.n_axes)
-        for axis, reason in self._amplifier_fault.items():
+        if self._amplifier_fault and not self._faults & ActuatorFault.DRIVE_FAULT:
+            axis, reason = next(iter(self._amplifier_fault.items()))
             self.set_fault(ActuatorFault.DRIVE_FAULT, f"axis {axis + 1}: {reason}")
         fresh = not self._feedback_dropped
         if self._feedback_dropped or self._missing.any():

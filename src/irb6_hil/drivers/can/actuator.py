@@ -312,6 +312,7 @@ class CanActuator(Actuator):
                 raise DriverTimeoutError(f"can: drives did not reach {name}: {', '.join(late)}")
 
     def _enable(self) -> None:
+        self._link.rearm()
         with self._link.cond:
             nmt = list(self._nmt_state)
             words = list(self._statusword)

@@ -84,6 +84,7 @@ class CanLink(can.Listener):
         self._error_frames = 0
         self.fault_sink: FaultSink | None = None
         self.bus_fault = ""
+        self._reported = ActuatorFault.NONE  # reported since the last rearm(): report once
         self.users = 0
 
     # Lifecycle.
@@ -143,12 +144,19 @@ class CanLink(can.Listener):
 
     # Faults.
     def fault(self, flag: ActuatorFault, reason: str, bus_wide: bool = False) -> None:
-        """Report a fault to the actuator's latch (and to the sensor when it concerns the bus)."""
+        """Report a fault to the actuator's latch (and to the sensor when it concerns the bus),
+        once per kind until ``rearm()``."""
         if bus_wide and not self.bus_fault:
             self.bus_fault = reason
         sink = self.fault_sink
-        if sink is not None:
+        if sink is not None and not self._reported & flag:
+            self._reported |= flag
             sink(flag, reason)
+
+    def rearm(self) -> None:
+        """The actuator cleared its latch (enable): report every kind of fault again."""
+        self._reported = ActuatorFault.NONE
+        self.bus_fault = ""
 
     def bus_state_fault(self) -> None:
         """Poll python-can's bus state once per cycle: ERROR means bus-off."""
@@ -166,6 +174,8 @@ class CanLink(can.Listener):
         if not (msg.is_remote_frame or msg.is_extended_id):
             route = self._table.get(msg.arbitration_id)
         if route is None:
+            if self._reported & ActuatorFault.UNKNOWN_COB_ID:
+                return  # already latched: no string building per frame in a flood
             kind = "remote frame" if msg.is_remote_frame else "frame"
             self.fault(
                 ActuatorFault.UNKNOWN_COB_ID,
