@@ -1,13 +1,22 @@
-"""Configuration: YAML files into validated, frozen, typed objects."""
+"""Configuration: YAML files into validated, frozen, typed objects.
+
+Each package defines its own section (``control/config.py``, ``sim/config.py``, ...) on top of
+:class:`Section` from ``config.base``; ``config.schema`` composes them into :class:`Irb6Config`.
+The schema is imported lazily here, so that a section module importing ``config.base`` never
+pulls in the schema (and with it every other section) half way through its own import.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from irb6_hil.config.base import Section
 from irb6_hil.config.loader import apply_override, load_model, read_yaml, validate
-from irb6_hil.config.schema import Irb6Config
+
+if TYPE_CHECKING:
+    from irb6_hil.config.schema import Irb6Config
 
 
 def load_config(
@@ -19,12 +28,22 @@ def load_config(
     stability over the configured environment-stiffness range are checked too; a failure raises
     StabilityError (a ConfigError) naming the condition.
     """
+    from irb6_hil.config.schema import Irb6Config
+
     config = load_model(Irb6Config, Path(path), overrides)
     if check_stability:
         from irb6_hil.control.stability import analyse_config, require_stable
 
         require_stable(analyse_config(config), str(path))
     return config
+
+
+def __getattr__(name: str) -> Any:
+    if name == "Irb6Config":
+        from irb6_hil.config.schema import Irb6Config
+
+        return Irb6Config
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [

@@ -39,12 +39,15 @@ from irb6_hil.runtime.task_metrics import TaskMetricsTrace
 from irb6_hil.safety import SafetyContext, Supervisor, SupervisorState, build_pipeline, reasons
 from irb6_hil.sensing.estimator import WrenchEstimator
 from irb6_hil.sim.runner import expected_duration_s
+from irb6_hil.task.config import TaskConfig
 from irb6_hil.task.runner import FORCE_PHASES, Phase, TaskRunner
 
 # A setpoint lives this many periods: a drive that hears nothing for that long commands zero.
 TTL_PERIODS = 3
 # Trip reason when the flight recorder loses cycles and record.on_loss is "stop" (category 2).
 RECORDER_LOSS = "recorder_loss"
+# The status fields that cost most are refreshed this often (12 cycles: 10 Hz at 120 Hz).
+DETAIL_EVERY_CYCLES = 12
 
 
 class DataPathCycle:
@@ -95,6 +98,9 @@ class DataPathCycle:
         self._driver_error = ""
         self._last_state = SupervisorState.IDLE
         self._closed = False
+        self._detail: dict[str, Any] | None = None
+        self._detail_cycle = 0
+        self._detail_state = SupervisorState.IDLE
 
     # -- lifecycle -------------------------------------------------------------------------------
 
@@ -346,9 +352,13 @@ class DataPathCycle:
     def _cmd_start(self, args: Mapping[str, Any]) -> dict[str, Any]:
         drivers = self.drivers
         assert drivers is not None
-        task_file = args.get("task")
-        if task_file:
-            self._load_task(str(task_file))
+        # The socket thread has read and validated a task file already (task_config); a task
+        # given by path alone (a direct caller) is read here.
+        task_config = args.get("task_config")
+        if isinstance(task_config, TaskConfig):
+            self.task = TaskRunner(task_config)
+        elif args.get("task"):
+            self._load_task(str(args["task"]))
         self.supervisor.start()
         try:
             drivers.actuator.enable()
@@ -367,7 +377,6 @@ class DataPathCycle:
 
     def _load_task(self, path: str) -> None:
         from irb6_hil.config.loader import read_yaml, validate
-        from irb6_hil.task.config import TaskConfig
 
         data = read_yaml(Path(path))
         task = validate(TaskConfig, data.get("task", data), path)
@@ -414,10 +423,21 @@ class DataPathCycle:
         return self._task_done
 
     def snapshot(self) -> dict[str, Any]:
-        """Status fields as plain JSON values."""
+        """Status fields as plain JSON values; a new dict every call (the daemon calls it every
+        cycle). The slower parts (safety counters, drivers, recorder) refresh every
+        ``DETAIL_EVERY_CYCLES`` cycles and on every state change."""
         command = self.ctx.command
+        state = self.supervisor.state
+        if (
+            self._detail is None
+            or self._cycles - self._detail_cycle >= DETAIL_EVERY_CYCLES
+            or state is not self._detail_state
+        ):
+            self._detail = self._detail_snapshot()
+            self._detail_cycle = self._cycles
+            self._detail_state = state
         snap: dict[str, Any] = {
-            "state": self.supervisor.state.value,
+            "state": state.value,
             "phase": self.task.phase.value if self._task_active else "idle",
             "cycles": self._cycles,
             "task_done": self._task_done,
@@ -428,6 +448,14 @@ class DataPathCycle:
             "max_abs_command": float(np.max(np.abs(command.motor_velocity))),
             "tool_position_m": self._tool.tolist(),
             "force_n": self.estimator.force_n.tolist(),
+            **self._detail,
+        }
+        if self._metrics is not None:
+            snap["metrics"] = self._metrics
+        return snap
+
+    def _detail_snapshot(self) -> dict[str, Any]:
+        snap: dict[str, Any] = {
             "safety": self.supervisor.snapshot(),
         }
         drivers = self.drivers
@@ -442,6 +470,4 @@ class DataPathCycle:
             snap["force_sensor"] = {"status": int(drivers.force_sensor.status)}
         if self.recorder is not None:
             snap["recorder"] = self.recorder.stats()
-        if self._metrics is not None:
-            snap["metrics"] = self._metrics
         return snap
