@@ -67,3 +67,13 @@ task:
   settle_s: 2.5
   slide_speed_m_per_s: 0.100
   slide_distance_m: 0.3
+
+safety:
+  # Boxes around the task: the table top is at z = 0.70 m and the tool starts 20 mm above it.
+  # The commanded position lies below the surface by about F / K while pushing, hence its floor.
+  workspace_measured:
+    min_m: [0.50, -0.30, 0.66]
+    max_m: [1.00, 0.30, 1.10]
+  workspace_commanded:
+    min_m: [0.50, -0.30, 0.60]
+    max_m: [1.00, 0.30, 1.10]

@@ -1,0 +1,49 @@
+"""The paper flat experiment through the daemon's data path over each in-process backend."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from irb6_hil.config import load_config
+from irb6_hil.runtime.cycle import DataPathCycle
+from irb6_hil.runtime.offline import run_task
+
+BACKENDS = {
+    "sim-daq": ["drivers.force_sensor=sim-daq", "drivers.actuator=sim-daq"],
+    "jr3-mock + sim-daq": ["drivers.force_sensor=jr3-mock", "drivers.actuator=sim-daq"],
+    "can (virtual bus, in-process peer)": [
+        "drivers.force_sensor=can",
+        "drivers.actuator=can",
+        "drivers.can.interface=virtual",
+        "drivers.can.in_process_peer=true",
+        "drivers.can.clock=sync",
+    ],
+}
+
+
+def run_paper_flat(config_dir: Path, tmp_path: Path, overrides: list[str]) -> dict[str, Any]:
+    """Run the paper's flat task through DataPathCycle as fast as possible; the final status."""
+    config = load_config(
+        config_dir / "paper-flat.yaml",
+        [*overrides, f"record.directory={tmp_path}", "safety.joint_limit_margin_rad=0.0"],
+    )
+    return run_task(DataPathCycle(config), config.runtime.rate_hz)
+
+
+@pytest.mark.parametrize("backend", list(BACKENDS))
+def test_paper_flat_over_backend(config_dir: Path, tmp_path: Path, backend: str) -> None:
+    """The task completes with no trip and meets issue 2's numbers over this backend."""
+    snapshot = run_paper_flat(config_dir, tmp_path, BACKENDS[backend])
+    assert snapshot["state"] == "IDLE", snapshot["safety"]
+    assert snapshot["safety"]["last_trip"] is None
+    metrics = snapshot["metrics"]
+    assert metrics["task_phase"] == "done"
+    assert abs(metrics["slide_mean_fz_n"] + 40.0) <= 0.5
+    assert metrics["settling_time_s"] <= 2.0
+    assert metrics["impact_peak_n"] <= 60.0
+    predicted = 0.3 * abs(metrics["slide_mean_fz_n"])
+    assert abs(metrics["friction_y_mean_n"] - predicted) <= 0.1 * predicted
+    assert snapshot["recorder"]["cycles_lost"] == 0
