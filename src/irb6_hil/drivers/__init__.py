@@ -1,14 +1,11 @@
 """Drivers: the force-sensor and actuator contracts, the registry, and the backends.
 
 Backends are imported lazily through :mod:`irb6_hil.drivers.registry`; importing this package
-loads only the contracts.
+loads only the contracts, the registry and the fault injector (no python-can, no canopen).
 """
 
 from __future__ import annotations
 
-# irb6_hil.config's package import loads the schema, which imports this package's config module:
-# load it first so that importing irb6_hil.drivers on its own cannot hit a circular import.
-import irb6_hil.config  # noqa: F401
 from irb6_hil.drivers.base import (
     Actuator,
     ActuatorFault,
@@ -19,14 +16,21 @@ from irb6_hil.drivers.base import (
     MotorState,
     SensorStatus,
 )
+from irb6_hil.drivers.faults import FaultInjector
+from irb6_hil.drivers.registry import BACKENDS, Drivers, load_backend, open_drivers
 
 __all__ = [
+    "BACKENDS",
     "Actuator",
     "ActuatorFault",
     "ActuatorStatus",
     "DriveState",
+    "Drivers",
+    "FaultInjector",
     "ForceSample",
     "ForceSensor",
     "MotorState",
     "SensorStatus",
+    "load_backend",
+    "open_drivers",
 ]
