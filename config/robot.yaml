@@ -8,7 +8,7 @@
 # and install drivers/socketcan/80-can0.network (or run drivers/socketcan/bring-up.sh can0) and
 # drivers/jr3/90-jr3.rules. The daemon comes up idle; nothing moves before an explicit start.
 #
-# controller and task are copied from config/paper-flat.yaml; plant.servo is the servo model the
+# controller, task and safety are copied from config/paper-flat.yaml; plant.servo is the servo model the
 # stability check assumes on the real robot (identify yours and put it here).
 
 controller:
@@ -74,6 +74,19 @@ task:
   settle_s: 2.5
   slide_speed_m_per_s: 0.100
   slide_distance_m: 0.3
+
+safety:
+  # Boxes around the task: the table top is at z = 0.70 m and the tool starts 20 mm above it.
+  # The commanded position lies below the surface by about F / K while pushing, hence its floor.
+  workspace_measured:
+    min_m: [0.50, -0.30, 0.66]
+    max_m: [1.00, 0.30, 1.10]
+  workspace_commanded:
+    min_m: [0.50, -0.30, 0.60]
+    max_m: [1.00, 0.30, 1.10]
+  # The paper task holds the hand axis at -90 deg, the end of its [H] range: with the default
+  # joint_limit_margin_rad it trips at the start pose. Measure your axis-4 range (robot.joints)
+  # rather than setting the margin to 0 here.
 
 drivers:
   force_sensor: jr3          # the JR3 PCI receiver's DSP memory, mapped from sysfs

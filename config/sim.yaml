@@ -1,7 +1,7 @@
 # The default configuration: the paper's flat-table experiment on the simulated DAQ card.
 # `make run` and `irb6-hil run --config config/sim.yaml` use it. Nothing here touches hardware.
 #
-# controller, plant, stability and task are copied from config/paper-flat.yaml (the lead's paper
+# controller, plant, stability, task and safety are copied from config/paper-flat.yaml (the lead's paper
 # preset); change them there first and copy them here, or tune them here for your own runs.
 # The drivers section is what an integrator changes: see config/socketcan.yaml (CAN with the
 # simulated bus peer) and config/robot.yaml (the real robot PC) for the other backends.
@@ -69,6 +69,20 @@ task:
   settle_s: 2.5
   slide_speed_m_per_s: 0.100
   slide_distance_m: 0.3
+
+safety:
+  # Boxes around the task: the table top is at z = 0.70 m and the tool starts 20 mm above it.
+  # The commanded position lies below the surface by about F / K while pushing, hence its floor.
+  workspace_measured:
+    min_m: [0.50, -0.30, 0.66]
+    max_m: [1.00, 0.30, 1.10]
+  workspace_commanded:
+    min_m: [0.50, -0.30, 0.60]
+    max_m: [1.00, 0.30, 1.10]
+  # Not from paper-flat.yaml: the task holds the hand axis at -90 deg, the very end of its [H]
+  # range, so the default margin trips at the start pose (tests/runtime/test_cycle_backends.py
+  # sets the same). On the robot check the real axis-4 range instead (config/robot.yaml).
+  joint_limit_margin_rad: 0.0
 
 drivers:
   # Backend names from the driver registry: sim-daq, jr3-mock, jr3, can, socketcan (or a plug-in

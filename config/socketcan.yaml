@@ -7,7 +7,7 @@
 # daemon waits for each cycle's answer (feedback_timeout_s is generous); on a real bus use
 # config/robot.yaml instead.
 #
-# controller, plant, stability and task are copied from config/paper-flat.yaml.
+# controller, plant, stability, task and safety are copied from config/paper-flat.yaml.
 
 controller:
   impedance:
@@ -72,6 +72,20 @@ task:
   settle_s: 2.5
   slide_speed_m_per_s: 0.100
   slide_distance_m: 0.3
+
+safety:
+  # Boxes around the task: the table top is at z = 0.70 m and the tool starts 20 mm above it.
+  # The commanded position lies below the surface by about F / K while pushing, hence its floor.
+  workspace_measured:
+    min_m: [0.50, -0.30, 0.66]
+    max_m: [1.00, 0.30, 1.10]
+  workspace_commanded:
+    min_m: [0.50, -0.30, 0.60]
+    max_m: [1.00, 0.30, 1.10]
+  # Not from paper-flat.yaml: the task holds the hand axis at -90 deg, the very end of its [H]
+  # range, so the default margin trips at the start pose (tests/runtime/test_cycle_backends.py
+  # sets the same). On the robot check the real axis-4 range instead (config/robot.yaml).
+  joint_limit_margin_rad: 0.0
 
 drivers:
   force_sensor: socketcan    # force and moment frames answering SYNC (the open JR3 CAN firmware)
