@@ -12,7 +12,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from irb6_hil.record.codec import ChannelEncoder, ChannelLayout, FieldLayout, json_schema
+from irb6_hil.record.codec import (
+    ChannelEncoder,
+    ChannelLayout,
+    FieldLayout,
+    json_schema,
+    quantize,
+)
 from irb6_hil.record.cycle_record import SCALAR_ATTRS, CycleRecord, RecordLayout
 from irb6_hil.record.decode import decode_block, decode_json
 from irb6_hil.record.signals import CHANNELS, COMMAND, CONTROLLER, SUPERVISOR, TIMING
@@ -198,3 +204,14 @@ def test_any_value_that_fits_decodes_to_its_rounded_value(values: list[float], n
     decoded = _decode_regular([message, message], layout)
     assert decoded["a"][1].tolist() == json.loads(message)["a"]
     assert int(decoded["n"][0]) == number
+
+
+def test_quantize_matches_what_the_log_stores() -> None:
+    """quantize(attr, x) equals the decoded log value, so in-memory metrics can match analyze."""
+    floats, ints, scalars = _batch(100, seed=7)
+    encoder = _encoder(CONTROLLER)
+    decoded = _decode_regular(encoder.encode(floats, ints, scalars), encoder.layout)
+    raw = floats[:, FLOAT_SLICES["ctl_q"]]
+    assert np.array_equal(quantize("ctl_q", raw), decoded["q"])
+    with pytest.raises(KeyError):
+        quantize("cycle_index", raw)

@@ -264,11 +264,10 @@ def load_log(
     channels: dict[str, Columns] = {}
     pieces: dict[str, list[Columns]] = {}
     for scan in scans:
-        for topic, segments in scan.segments.items():
-            pieces.setdefault(topic, []).extend(segments)
-    for topic, segments in pieces.items():
-        keys = segments[0].keys()
-        channels[topic] = {k: _concat([s[k] for s in segments]) for k in keys}
+        for topic, columns in scan.columns.items():
+            pieces.setdefault(topic, []).append(columns)
+    for topic, parts in pieces.items():
+        channels[topic] = {k: _concat([p[k] for p in parts]) for k in parts[0]}
     starts = [c["log_time_ns"][0] for c in channels.values() if c["log_time_ns"].size]
     t0 = int(channels[TIMING]["log_time_ns"][0]) if channels.get(TIMING, {}).get(
         "log_time_ns", np.zeros(0)).size else int(min(starts, default=0))  # fmt: skip

@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from irb6_hil.record.cycle_record import SCALAR_ATTRS, RecordLayout
-from irb6_hil.record.signals import ChannelSpec, FieldSpec, Kind
+from irb6_hil.record.signals import CHANNELS, ChannelSpec, FieldSpec, Kind
 
 try:  # orjson is much faster; the json fallback gives the same bytes for our values
     import orjson
@@ -145,6 +145,21 @@ def _check_width(spec: FieldLayout) -> None:
         raise ValueError(f"float field {spec.key}: width {spec.width}.{spec.decimals} unsupported")
     if spec.kind == "i" and not 1 <= spec.width <= MAX_INT_WIDTH:
         raise ValueError(f"int field {spec.key}: width {spec.width} unsupported")
+
+
+def quantize(attr: str, values: npt.ArrayLike) -> FloatArray:
+    """``values`` rounded exactly as the log stores the CycleRecord attribute ``attr``.
+
+    For code that must report the same numbers from its in-memory series as ``analyze`` does from
+    the log (the simulator's metrics table): quantize the series first.
+    """
+    for channel in CHANNELS:
+        for spec in channel.fields:
+            if spec.attr == attr and spec.kind == "f" and spec.digest_of is None:
+                array: FloatArray = np.asarray(values, dtype=np.float64)
+                rounded: FloatArray = np.round(array, spec.decimals) + 0.0
+                return rounded
+    raise KeyError(f"{attr} is not a recorded float attribute")
 
 
 def channel_layout(channel: ChannelSpec, layout: RecordLayout) -> ChannelLayout:

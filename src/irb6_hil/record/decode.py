@@ -10,6 +10,7 @@ correctly rounded double of the printed decimal: the value a JSON parser returns
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -56,17 +57,23 @@ def _groups(kind: str, width: int, decimals: int) -> list[tuple[int, int, bool]]
 
 
 def parse_numbers(
-    window: npt.NDArray[np.void], starts: npt.NDArray[np.intp], kind: str, width: int, decimals: int
-) -> npt.NDArray[Any]:
-    """Parse values of one format at columns ``starts`` of every row; float64 or int64 (n, m).
+    window: npt.NDArray[np.void],
+    starts: npt.NDArray[np.intp],
+    fmt: tuple[str, int, int],
+    out: npt.NDArray[Any],
+) -> None:
+    """Parse values of format ``fmt`` (kind, width, decimals) at columns ``starts`` of every row
+    into ``out`` (n, m), float64 or int64.
 
     ``window[r, c]`` holds the eight bytes that end just before byte ``c`` of message ``r``'s data:
     a digit group of up to eight characters ending at ``c`` is one unaligned little-endian word,
     gathered for all rows and values at once; the bytes before the group are masked off.
     """
+    kind, width, decimals = fmt
     n, m = window.shape[0], starts.size
-    total = np.zeros((n, m), dtype=np.uint64)
-    negative = np.zeros((n, m), dtype=bool)
+    # numpy returns the gathered words column-major; keep every temporary in that order
+    total = np.zeros((n, m), dtype=np.uint64, order="F")
+    negative: npt.NDArray[np.bool_] | None = None
     scale = 1
     for group_end, length, signed in _groups(kind, width, decimals):
         words = window[:, starts + group_end].view("<u8")
@@ -74,19 +81,21 @@ def parse_numbers(
             np.bitwise_and(words, _U((_ALL << (8 * (8 - length))) & _ALL), out=words)
         value, sign = _swar(words, signed)
         if sign is not None:
-            negative |= sign
+            negative = sign if negative is None else negative | sign
         if scale != 1:
             value *= _U(scale)
         total += value
         scale *= 10**length
+    signed_total = total.view(np.int64)
+    if negative is not None:  # two's complement negation without a masked ufunc: (t ^ -1) + 1
+        flip = negative.view(np.int8).astype(np.int64)
+        np.negative(flip, out=flip)
+        np.bitwise_xor(signed_total, flip, out=signed_total)
+        np.subtract(signed_total, flip, out=signed_total)
     if kind == "i":
-        result_i = total.view(np.int64)
-        np.negative(result_i, out=result_i, where=negative)
-        return result_i
-    result = total.astype(np.float64)
-    result /= float(10**decimals)
-    np.negative(result, out=result, where=negative)
-    return result
+        np.copyto(out, signed_total)
+    else:
+        np.divide(signed_total, float(10**decimals), out=out)
 
 
 def _swar(
@@ -131,44 +140,132 @@ def parse_strings(values: U8) -> npt.NDArray[np.object_]:
     return names[inverse.reshape(n)] if n else names[:0]
 
 
-def decode_block(
-    buf: Buffer, first: int, n: int, row_stride: int, layout: ChannelLayout
-) -> dict[str, npt.NDArray[Any]]:
-    """Decode ``n`` regular messages of ``layout`` whose data start at ``first + i * row_stride``.
+@dataclass(frozen=True, slots=True)
+class _Class:
+    """Fields sharing one number format: parsed together into one matrix."""
 
-    Values of the same format are parsed together; rows go in blocks so temporaries stay in cache.
-    """
-    if n == 0:
-        return decode_json([], layout)
-    if first < 8:
-        raise ValueError("regular messages must start at least 8 bytes into the buffer")
-    classes: dict[tuple[str, int, int], list[FieldLayout]] = {}
+    fmt: tuple[str, int, int]
+    starts: npt.NDArray[np.intp]  # value offsets within the message
+    members: tuple[tuple[str, int, int, bool], ...]  # key, first column, count, scalar
+
+
+def _plan(layout: ChannelLayout) -> tuple[list[_Class], list[FieldLayout]]:
+    groups: dict[tuple[str, int, int], list[FieldLayout]] = {}
     for f in layout.fields:
         if f.kind != "s":
-            classes.setdefault((f.kind, f.width, f.decimals), []).append(f)
-    window = np.ndarray(
-        (n, layout.length), dtype="V8", buffer=buf, offset=first - 8, strides=(row_stride, 1)
-    )
-    out: dict[str, npt.NDArray[Any]] = {}
-    for (kind, width, decimals), members in classes.items():
+            groups.setdefault((f.kind, f.width, f.decimals), []).append(f)
+    classes = []
+    for fmt, members in groups.items():
         starts = np.concatenate([f.offset + np.arange(f.count) * f.stride for f in members])
-        values = np.empty((n, starts.size), dtype=np.float64 if kind == "f" else np.int64)
-        for r0 in range(0, n, BLOCK_ROWS):
-            block = window[r0 : r0 + BLOCK_ROWS]
-            values[r0 : r0 + block.shape[0]] = parse_numbers(block, starts, kind, width, decimals)
-        column = 0
+        columns, placed = 0, []
         for f in members:
-            part = values[:, column : column + f.count]
-            out[f.key] = part[:, 0].copy() if f.scalar else np.ascontiguousarray(part)
-            column += f.count
-    for f in layout.fields:
-        if f.kind == "s":
+            placed.append((f.key, columns, f.count, f.scalar))
+            columns += f.count
+        classes.append(_Class(fmt, starts.astype(np.intp), tuple(placed)))
+    return classes, [f for f in layout.fields if f.kind == "s"]
+
+
+class ChannelStore:
+    """Growing column storage of one channel: regular blocks are parsed straight into it."""
+
+    def __init__(self, layout: ChannelLayout, capacity: int = 1024) -> None:
+        self.layout = layout
+        self._classes, self._strings = _plan(layout)
+        self.count = 0
+        self._capacity = 0
+        self._matrices: list[npt.NDArray[Any]] = []
+        self._text: dict[str, npt.NDArray[np.object_]] = {}
+        self.log_time_ns = np.zeros(0, dtype=np.int64)
+        self._grow(max(capacity, 1))
+
+    def _grow(self, capacity: int) -> None:
+        def grown(old: npt.NDArray[Any], shape: tuple[int, ...], dtype: Any) -> npt.NDArray[Any]:
+            new = np.empty(shape, dtype=dtype, order="F")  # columns contiguous, like the parser
+            new[: self.count] = old[: self.count]
+            return new
+
+        self._matrices = [
+            grown(
+                self._matrices[i] if self._matrices else np.zeros((0, c.starts.size)),
+                (capacity, c.starts.size),
+                np.float64 if c.fmt[0] == "f" else np.int64,
+            )
+            for i, c in enumerate(self._classes)
+        ]
+        for f in self._strings:
+            self._text[f.key] = grown(
+                self._text.get(f.key, np.zeros(0, object)), (capacity,), object
+            )
+        self.log_time_ns = grown(self.log_time_ns, (capacity,), np.int64)
+        self._capacity = capacity
+
+    def _reserve(self, n: int) -> int:
+        start = self.count
+        if start + n > self._capacity:
+            self._grow(max(start + n, int(self._capacity * 1.5)))
+        self.count += n
+        return start
+
+    def append_block(
+        self, buf: Buffer, first: int, n: int, row_stride: int, log_time_ns: npt.NDArray[np.int64]
+    ) -> None:
+        """Parse ``n`` regular messages whose data start at ``first + i * row_stride``."""
+        if first < 8:
+            raise ValueError("regular messages must start at least 8 bytes into the buffer")
+        start = self._reserve(n)
+        self.log_time_ns[start : start + n] = log_time_ns
+        window = np.ndarray(
+            (n, self.layout.length), dtype="V8", buffer=buf, offset=first - 8,
+            strides=(row_stride, 1),
+        )  # fmt: skip
+        for c, matrix in zip(self._classes, self._matrices, strict=True):
+            for r0 in range(0, n, BLOCK_ROWS):
+                block = window[r0 : r0 + BLOCK_ROWS]
+                rows = slice(start + r0, start + r0 + block.shape[0])
+                parse_numbers(block, c.starts, c.fmt, matrix[rows])
+        for f in self._strings:
             view = np.ndarray(
                 (n, f.slot), dtype=np.uint8, buffer=buf, offset=first + f.offset,
                 strides=(row_stride, 1),
             )  # fmt: skip
-            out[f.key] = parse_strings(view)
-    return {f.key: out[f.key] for f in layout.fields}
+            self._text[f.key][start : start + n] = parse_strings(view)
+
+    def append_json(self, messages: list[bytes], log_time_ns: npt.NDArray[np.int64]) -> None:
+        """Append messages decoded one by one (irregular ones)."""
+        decoded = decode_json(messages, self.layout)
+        start = self._reserve(len(messages))
+        rows = slice(start, self.count)
+        self.log_time_ns[rows] = log_time_ns
+        for c, matrix in zip(self._classes, self._matrices, strict=True):
+            for key, col, count, scalar in c.members:
+                column = decoded[key]
+                matrix[rows, col : col + count] = column[:, None] if scalar else column
+        for f in self._strings:
+            self._text[f.key][rows] = decoded[f.key]
+
+    def columns(self) -> dict[str, npt.NDArray[Any]]:
+        """Field arrays (views into the store), in layout order, and ``log_time_ns``."""
+        out: dict[str, npt.NDArray[Any]] = {}
+        for c, matrix in zip(self._classes, self._matrices, strict=True):
+            used = matrix[: self.count]
+            for key, col, count, scalar in c.members:
+                out[key] = used[:, col] if scalar else used[:, col : col + count]
+        for f in self._strings:
+            out[f.key] = self._text[f.key][: self.count]
+        ordered = {f.key: out[f.key] for f in self.layout.fields}
+        ordered["log_time_ns"] = self.log_time_ns[: self.count]
+        return ordered
+
+
+def decode_block(
+    buf: Buffer, first: int, n: int, row_stride: int, layout: ChannelLayout
+) -> dict[str, npt.NDArray[Any]]:
+    """Decode ``n`` regular messages of ``layout``, data at ``first + i * row_stride``."""
+    store = ChannelStore(layout, n)
+    store.append_block(buf, first, n, row_stride, np.zeros(n, dtype=np.int64))
+    columns = store.columns()
+    del columns["log_time_ns"]
+    return columns
 
 
 def decode_json(messages: list[bytes], layout: ChannelLayout) -> dict[str, npt.NDArray[Any]]:

@@ -1,4 +1,4 @@
-"""Sequential, truncation-tolerant reading of a recorder MCAP file into decoded column segments.
+"""Sequential, truncation-tolerant reading of a recorder MCAP file into decoded columns.
 
 The file is read front to back without the summary section, so a file from a killed daemon (no
 summary, no footer, a half-written last chunk) loads up to its last complete chunk. Chunks are
@@ -27,7 +27,7 @@ from mcap.records import Attachment, Channel, Metadata, Schema
 
 from irb6_hil.errors import Irb6Error
 from irb6_hil.record.codec import ChannelLayout
-from irb6_hil.record.decode import decode_block, decode_json
+from irb6_hil.record.decode import ChannelStore
 from irb6_hil.record.signals import CHANNEL_LAYOUT_KEY, CHANNEL_SLOT_KEY
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -56,7 +56,7 @@ class FileScan:
     """What one file held, decoded."""
 
     path: Path
-    segments: dict[str, list[Columns]] = field(default_factory=dict)  # per topic, in file order
+    columns: dict[str, Columns] = field(default_factory=dict)  # per-cycle topic -> arrays
     sparse: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)  # topic -> messages
     layouts: dict[str, ChannelLayout] = field(default_factory=dict)
     channel_metadata: dict[str, dict[str, str]] = field(default_factory=dict)
@@ -69,8 +69,10 @@ class FileScan:
 class _Framer:
     """Frames and decodes concatenated chunk record streams of one file."""
 
-    def __init__(self, scan: FileScan) -> None:
+    def __init__(self, scan: FileScan, expected_bytes: int) -> None:
         self.scan = scan
+        self.expected_bytes = expected_bytes  # uncompressed chunk bytes of the file: sizes stores
+        self.stores: dict[str, ChannelStore] = {}
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.cycle: list[_CycleChannel] = []
@@ -132,7 +134,7 @@ class _Framer:
         while pos < end:
             n = self._regular_run(u, buf, pos, end)
             if n:
-                self._emit_rows(buf, u, pos, n)
+                self._emit_rows(buf, pos, n)
                 pos += n * self.block
                 continue
             if pos + 9 > end:
@@ -171,16 +173,21 @@ class _Framer:
             return done + int(np.argmin(good))
         return done
 
-    def _emit_rows(
-        self, buf: bytes | memoryview, u: npt.NDArray[np.uint8], pos: int, n: int
-    ) -> None:
-        rows = u[pos : pos + n * self.block].reshape(n, self.block)
+    def _store(self, topic: str) -> ChannelStore:
+        store = self.stores.get(topic)
+        if store is None:
+            capacity = self.expected_bytes // max(self.block, 1) + 16
+            store = self.stores[topic] = ChannelStore(self.scan.layouts[topic], capacity)
+        return store
+
+    def _emit_rows(self, buf: bytes | memoryview, pos: int, n: int) -> None:
         for c, offset in zip(self.cycle, self._offsets, strict=True):
             self._flush_pending(c.topic)
-            columns = decode_block(buf, pos + offset + MESSAGE_HEADER, n, self.block, c.layout)
-            stamp = np.ascontiguousarray(rows[:, offset + 15 : offset + 23]).view("<u8")
-            columns["log_time_ns"] = stamp[:, 0].astype(np.int64)
-            self.scan.segments.setdefault(c.topic, []).append(columns)
+            stamp = np.ndarray(
+                (n,), dtype="<i8", buffer=buf, offset=pos + offset + 15, strides=(self.block,)
+            )  # the log time in each message header, read in place
+            first = pos + offset + MESSAGE_HEADER
+            self._store(c.topic).append_block(buf, first, n, self.block, stamp)
 
     def _record(self, opcode: int, body: bytes | memoryview) -> None:
         if opcode == OP_MESSAGE:
@@ -204,13 +211,14 @@ class _Framer:
         messages = self.pending.pop(topic, None)
         if not messages:
             return
-        columns = decode_json([m for _, m in messages], self.scan.layouts[topic])
-        columns["log_time_ns"] = np.array([t for t, _ in messages], dtype=np.int64)
-        self.scan.segments.setdefault(topic, []).append(columns)
+        stamps = np.array([t for t, _ in messages], dtype=np.int64)
+        self._store(topic).append_json([m for _, m in messages], stamps)
 
     def finish(self) -> None:
         for topic in list(self.pending):
             self._flush_pending(topic)
+        for topic, store in self.stores.items():
+            self.scan.columns[topic] = store.columns()
 
 
 def _records(data: bytes, scan: FileScan) -> Iterator[tuple[int, memoryview]]:
@@ -263,7 +271,7 @@ def _decompress_into(item: tuple[str, memoryview, int, int], target: memoryview)
 
 
 def scan_file(path: Path, pool: ThreadPoolExecutor, validate_crcs: bool = False) -> FileScan:
-    """Read one file (complete or truncated) into decoded segments."""
+    """Read one file (complete or truncated) into decoded columns."""
     try:
         data = path.read_bytes()
     except OSError as err:
@@ -274,11 +282,17 @@ def scan_file(path: Path, pool: ThreadPoolExecutor, validate_crcs: bool = False)
         return scan
     if data[: len(MAGIC)] != MAGIC:
         raise LogFormatError(f"{path}: not an MCAP file")
-    framer = _Framer(scan)
+    expected = sum(_chunk(b)[2] for op, b in _records(data, FileScan(path)) if op == OP_CHUNK)
+    framer = _Framer(scan, expected)
     batch: list[tuple[str, memoryview, int, int]] = []
     batch_bytes = 0
 
     def run_batch() -> None:
+        """Decompress the collected chunks on the pool into one buffer, then frame it.
+
+        Not overlapped with framing on purpose: the pool threads need the GIL between chunks, and
+        a main thread busy in numpy would make each of them wait a whole switch interval.
+        """
         nonlocal batch, batch_bytes
         if not batch:
             return
