@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -53,9 +53,16 @@ DETAIL_EVERY_CYCLES = 12
 class DataPathCycle:
     """read -> estimate -> control -> safety -> write -> record, one slot at a time."""
 
-    def __init__(self, config: Irb6Config, config_path: Path | None = None) -> None:
+    def __init__(
+        self,
+        config: Irb6Config,
+        config_path: Path | None = None,
+        *,
+        drivers_factory: Callable[[Irb6Config], Drivers] = open_drivers,
+    ) -> None:
         self.config = config
         self.config_path = config_path
+        self._drivers_factory = drivers_factory  # replay and tests put their own drivers in
         self.period_s = 1.0 / config.runtime.rate_hz
         self._ttl_s = TTL_PERIODS * self.period_s
         self._log = structlog.get_logger("irb6_hil.cycle")
@@ -106,7 +113,7 @@ class DataPathCycle:
 
     def open(self) -> None:
         """Open drivers and recorder; read once so the controller starts where the robot is."""
-        self.drivers = open_drivers(self.config)
+        self.drivers = self._drivers_factory(self.config)
         try:
             layout = RecordLayout(n_motors=5, n_joints=5, clamp_names=reasons.CLAMP_NAMES)
             self.recorder = Recorder(
