@@ -295,7 +295,8 @@ def test_adaptation_at_bound_trips_after_the_configured_time() -> None:
 
 
 def test_one_deadline_miss_holds_the_last_safe_command() -> None:
-    """On a late cycle the previous output is sent again, whatever the new command says."""
+    """On a late cycle (shorter stall than the setpoints' time to live) the previous output is
+    sent again, whatever the new command says."""
     pipeline, ctx = make_pipeline(), nominal_context()
     run_until_settled(pipeline, ctx, (0.0, 0.05, 0.0), 5)
     held = ctx.command.motor_velocity.copy()
@@ -309,18 +310,42 @@ def test_one_deadline_miss_holds_the_last_safe_command() -> None:
     assert pipeline.run(ctx) == 0  # on time again: the run of misses is over
 
 
-def test_deadline_misses_in_a_row_trip() -> None:
-    """deadline_miss_trip_count missed slots in a row trip; skipped slots count one each."""
+def test_late_cycles_in_a_row_trip() -> None:
+    """deadline_miss_trip_count late cycles in a row trip; an on-time cycle restarts the count."""
     pipeline, ctx = make_pipeline(), nominal_context()  # trip count 3
+    for overrun in (True, True, False, True, True):
+        ctx.overrun = overrun
+        pipeline.run(ctx)
     ctx.overrun = True
-    pipeline.run(ctx)
-    pipeline.run(ctx)
-    with pytest.raises(SafetyTrip, match=reasons.DEADLINE_MISS):
+    with pytest.raises(SafetyTrip, match="3 late cycles in a row") as trip:
         pipeline.run(ctx)
+    assert (trip.value.reason, trip.value.category) == (reasons.DEADLINE_MISS, 1)
+
+
+def test_a_long_stall_trips_at_once() -> None:
+    """One stall that skipped deadline_skipped_trip_slots slots (100 ms at 120 Hz) trips."""
+    pipeline, ctx = make_pipeline(), nominal_context()
+    ctx.overrun, ctx.skipped = True, 11
+    pipeline.run(ctx)  # 92 ms: held
     pipeline.reset()
-    ctx.overrun, ctx.skipped = True, 2  # one late cycle after two skipped slots: 3 misses
-    with pytest.raises(SafetyTrip, match=reasons.DEADLINE_MISS):
+    ctx.skipped = 12
+    with pytest.raises(SafetyTrip, match="skipped 12 slots"):
         pipeline.run(ctx)
+
+
+def test_after_a_stall_longer_than_the_ttl_the_hold_is_zero() -> None:
+    """A 30 ms stall (3-4 skipped slots, the drives' setpoints expired) holds zero, and the
+    command then comes back at the acceleration limit from rest, not as a jump."""
+    pipeline, ctx = make_pipeline(), nominal_context()
+    run_until_settled(pipeline, ctx, (0.0, 0.1, 0.0), 10)
+    set_command(ctx, (0.0, 0.1, 0.0))
+    ctx.overrun, ctx.skipped = True, 3
+    assert pipeline.run(ctx) == clamp_bit(reasons.CLAMP_DEADLINE_HOLD)
+    assert ctx.command.is_zero()
+    ctx.overrun, ctx.skipped = False, 0
+    set_command(ctx, (0.0, 0.1, 0.0))
+    pipeline.run(ctx)
+    assert speed(ctx) == pytest.approx(3.0 * DT)
 
 
 def test_contact_lost_clamps_the_approach_to_the_reapproach_speed() -> None:

@@ -78,7 +78,7 @@ FLAG_RATES: dict[str, tuple[Any, Any, int]] = {  # flag: (rare value, usual valu
     "sensor_ok": (False, True, 5),
     "driver_fault": (True, False, 5),
     "overrun": (True, False, 60),
-    "skipped": (2, 0, 30),
+    "skipped": ((1, 2, 4, 12), 0, 40),  # below and above the setpoints' TTL, and a long stall
     "in_contact": (True, False, 500),
     "force_phase": (True, False, 500),
     "at_bound": (True, False, 150),
@@ -138,7 +138,9 @@ def fill(ctx: SafetyContext, step: Step) -> None:
     ctx.joint_positions[:] = step.joints
     ctx.dt = step.dt
     flag = {
-        name: rare if roll < rate else usual
+        name: (rare[roll % len(rare)] if isinstance(rare, tuple) else rare)
+        if roll < rate
+        else usual
         for (name, (rare, usual, rate)), roll in zip(FLAG_RATES.items(), step.flags, strict=True)
     }
     ctx.sensor_fresh, ctx.sensor_ok = bool(flag["sensor_fresh"]), bool(flag["sensor_ok"])

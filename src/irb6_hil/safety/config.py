@@ -55,6 +55,7 @@ class StopCategories(Section):
     contact_lost: StopCategoryValue = 2
     control_error: StopCategoryValue = 1
     driver_error: StopCategoryValue = 0
+    recorder_loss: StopCategoryValue = 2  # the robot may stop where it is; the log must not lie
     operator_stop: StopCategoryValue = 1  # stop command, SIGTERM: controlled stop, then power off
 
 
@@ -113,8 +114,21 @@ class SafetyConfig(Section):
         default=3,
         ge=1,
         le=120,
-        description="trip on this many missed slots in a row (skipped slots count one each);"
-        " fewer hold the last safe command",
+        description="trip on this many late cycles in a row (SlotInfo.overrun); each late cycle"
+        " before that holds the safe command",
+    )
+    deadline_skipped_trip_slots: int = Field(
+        default=12,
+        ge=1,
+        le=1200,
+        description="trip when one stall skipped this many slots (12 at 120 Hz: 100 ms)",
+    )
+    command_ttl_slots: int = Field(
+        default=3,
+        ge=1,
+        le=120,
+        description="the drivers' setpoint time to live, in slots: after a stall this long the"
+        " drives already command zero, so the late cycle holds zero rather than the old velocity",
     )
     contact_lost_speed_m_per_s: float = Field(
         default=0.02,

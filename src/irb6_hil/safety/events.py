@@ -2,7 +2,8 @@
 
 The supervisor never logs: it appends an event to a bounded queue (dropping the oldest when nobody
 drains it, and counting the drops), and the loop drains the queue off the hot path and hands each
-event to its logger (``log.warning(event.kind, **event.fields())``) and to the recorder.
+event to its logger (``log.warning(f"safety.{event.kind}", **event.fields())``) and to the
+recorder.
 """
 
 from __future__ import annotations
@@ -11,12 +12,12 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Final
 
-# Event kinds (the log event name).
-EVENT_STATE: Final = "safety_state"  # the supervisor changed state
-EVENT_TRIP: Final = "safety_trip"  # a trip was handled (first occurrence of its reason per stop)
-EVENT_STOP: Final = "safety_stop"  # a requested (operator) stop began
-EVENT_CLAMP_STARTED: Final = "safety_clamp_started"  # a limit began clamping
-EVENT_CLAMP_ENDED: Final = "safety_clamp_ended"  # a limit stopped clamping (``cycles`` = how long)
+# Event kinds (the loop logs an event as ``safety.<kind>``).
+EVENT_STATE: Final = "state"  # the supervisor changed state
+EVENT_TRIP: Final = "trip"  # a trip was handled (first occurrence of its reason per stop)
+EVENT_STOP: Final = "stop"  # a requested (operator) stop began
+EVENT_CLAMP_STARTED: Final = "clamp_started"  # a limit began clamping
+EVENT_CLAMP_ENDED: Final = "clamp_ended"  # a limit stopped clamping (``cycles`` = how long)
 
 EVENT_KINDS: Final[tuple[str, ...]] = (
     EVENT_STATE,

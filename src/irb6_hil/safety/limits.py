@@ -276,40 +276,67 @@ class AdaptationBoundLimit(Limit):
 
 
 class DeadlineLimit(Limit):
-    """One missed deadline: hold the last safe command; ``trip_count`` missed slots in a row: trip.
+    """Deadline misses (``SlotInfo.overrun``, ``SlotInfo.skipped``): hold on one, trip on many.
 
-    A cycle's misses are its skipped slots plus one if it started late (``overrun``). While misses
-    continue below the trip count, the command is replaced by the previous safe output: the velocity
-    does not change, which no other limit can object to, and the new command (computed from a late,
-    irregular sample) is not trusted. Holding rather than zeroing keeps the acceleration limit; the
-    drivers' command time-to-live still zeroes a drive that stops getting setpoints at all.
+    A late cycle holds the safe command: the previous output, so the velocity does not change
+    (which no other limit can object to) and the new command, computed from a late and irregular
+    sample, is not used. When a stall skipped at least ``ttl_slots`` slots, the drives have already
+    commanded zero on their own (the setpoint's time to live ran out): then the safe command is
+    zero, and the acceleration limit re-accelerates from rest instead of jumping back to the old
+    velocity. Trip on ``trip_consecutive`` late cycles in a row, or on one stall that skipped
+    ``trip_skipped`` slots or more.
     """
 
-    __slots__ = ("_category", "_missed", "_previous", "_trip_count")
+    __slots__ = (
+        "_category",
+        "_previous",
+        "_run",
+        "_trip_consecutive",
+        "_trip_skipped",
+        "_ttl_slots",
+    )
 
-    def __init__(self, trip_count: int, category: int, previous: MotionCommand, clamp_bit: int):
+    def __init__(
+        self,
+        *,
+        trip_consecutive: int,
+        trip_skipped: int,
+        ttl_slots: int,
+        category: int,
+        previous: MotionCommand,
+        clamp_bit: int,
+    ) -> None:
         super().__init__(reasons.CLAMP_DEADLINE_HOLD, (reasons.DEADLINE_MISS,), clamp_bit)
-        self._trip_count = trip_count
+        self._trip_consecutive = trip_consecutive
+        self._trip_skipped = trip_skipped
+        self._ttl_slots = ttl_slots
         self._category = category
         self._previous = previous
-        self._missed = 0
+        self._run = 0
 
     def __call__(self, ctx: SafetyContext) -> bool:
         """Real-time."""
-        misses = ctx.skipped + (1 if ctx.overrun else 0)
-        if misses <= 0:
-            self._missed = 0
+        if not (ctx.overrun or ctx.skipped > 0):
+            self._run = 0
             return False
-        self._missed += misses
-        if self._missed >= self._trip_count:
+        self._run += 1
+        if ctx.skipped >= self._trip_skipped:
             raise SafetyTrip(
                 reasons.DEADLINE_MISS,
                 self._category,
-                f"{self._missed} missed slots in a row (limit {self._trip_count})",
+                f"a stall skipped {ctx.skipped} slots (limit {self._trip_skipped})",
             )
+        if self._run >= self._trip_consecutive:
+            raise SafetyTrip(
+                reasons.DEADLINE_MISS,
+                self._category,
+                f"{self._run} late cycles in a row (limit {self._trip_consecutive})",
+            )
+        if ctx.skipped >= self._ttl_slots:
+            self._previous.set_zero()
         ctx.command.copy_from(self._previous)
         return True
 
     def reset(self) -> None:
-        """Forget the run of misses."""
-        self._missed = 0
+        """Forget the run of late cycles."""
+        self._run = 0

@@ -123,10 +123,12 @@ def build_pipeline(
         ForceRateLimit(config.force_rate_limit_n_per_s, cat.force_rate),
         AdaptationBoundLimit(config.adaptation_bound_max_s, cat.adaptation_bound),
         DeadlineLimit(
-            config.deadline_miss_trip_count,
-            cat.deadline_miss,
-            previous,
-            bit(reasons.CLAMP_DEADLINE_HOLD),
+            trip_consecutive=config.deadline_miss_trip_count,
+            trip_skipped=config.deadline_skipped_trip_slots,
+            ttl_slots=config.command_ttl_slots,
+            category=cat.deadline_miss,
+            previous=previous,
+            clamp_bit=bit(reasons.CLAMP_DEADLINE_HOLD),
         ),
         WorkspaceLimit(
             (np.array(config.workspace_measured.min_m), np.array(config.workspace_measured.max_m)),

@@ -28,6 +28,7 @@ CONTACT_LOST: Final = "contact_lost"  # contact lost in a force phase and not re
 # Trip reasons the loop raises itself (through Supervisor.trip).
 CONTROL_ERROR: Final = "control_error"  # the controller refused its input (ControlInputError)
 DRIVER_ERROR: Final = "driver_error"  # a driver call raised a DriverError
+RECORDER_LOSS: Final = "recorder_loss"  # the flight recorder loses cycles (record.on_loss: stop)
 
 # Not a fault: a stop somebody asked for (stop command, SIGTERM, end of a timed run).
 OPERATOR_STOP: Final = "operator_stop"
@@ -48,6 +49,7 @@ TRIP_REASONS: Final[tuple[str, ...]] = (
     CONTACT_LOST,
     CONTROL_ERROR,
     DRIVER_ERROR,
+    RECORDER_LOSS,
 )
 """Every reason that latches a fault."""
 
