@@ -324,6 +324,17 @@ def test_clamps_are_counted_and_reported_on_their_edges() -> None:
     assert events[1].fields()["cycles"] == 3
 
 
+def test_a_trip_raised_between_cycles_is_in_the_next_record() -> None:
+    """A trip the loop raises before guard() (a control error) appears in that cycle's record,
+    and only there."""
+    supervisor, ctx = running()
+    supervisor.trip(SafetyTrip(reasons.CONTROL_ERROR, 1, "controller refused its input"))
+    cycle(supervisor, ctx)
+    assert supervisor.record.trip_reason == reasons.CONTROL_ERROR
+    cycle(supervisor, ctx)
+    assert supervisor.record.trip_reason == ""
+
+
 def test_record_and_snapshot_show_state_trips_and_clamps() -> None:
     """The cycle record and the status snapshot carry state, clamps, trips; the snapshot is JSON."""
     supervisor, ctx = make_supervisor(), nominal_context()

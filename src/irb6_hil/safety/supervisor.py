@@ -65,7 +65,7 @@ class SafetyRecord:
     state: str = SupervisorState.IDLE.value
     drives_enabled: bool = False
     clamp_mask: int = 0  # bits of reasons.CLAMP_NAMES that clamped this cycle's command
-    trip_reason: str = ""  # reason of a trip handled this cycle, "" when none
+    trip_reason: str = ""  # first trip handled since the previous guard (this cycle), "" when none
     stop_scale: float = 0.0  # 1 running, the ramp fraction while stopping, 0 idle or fault
 
 
@@ -97,6 +97,7 @@ class Supervisor:
         self._clamp_run = [0] * len(reasons.CLAMP_NAMES)
         self._prev_mask = 0
         self._cycle = 0
+        self._pending_trip = ""  # for the next record: trips between guards count for that cycle
         self.events = EventQueue(event_capacity)
         self.record = SafetyRecord()
 
@@ -200,7 +201,8 @@ class Supervisor:
         self._latched.append(trip)
         self._last_trip = trip
         self._trips[trip.reason] = self._trips.get(trip.reason, 0) + 1
-        self.record.trip_reason = trip.reason
+        if not self._pending_trip:
+            self._pending_trip = trip.reason
         self.events.put(
             SafetyEvent(
                 EVENT_TRIP,
@@ -249,7 +251,6 @@ class Supervisor:
         ``record``. Real-time.
         """
         self._cycle += 1
-        self.record.trip_reason = ""
         mask = 0
         if self._state is SupervisorState.RUNNING or self._state is SupervisorState.STOPPING:
             try:
@@ -264,6 +265,8 @@ class Supervisor:
         record.state = self._state.value
         record.drives_enabled = self._drives
         record.clamp_mask = mask
+        record.trip_reason = self._pending_trip
+        self._pending_trip = ""
         return ctx.command
 
     def filter(self, command: MotionCommand, dt: float) -> MotionCommand:
