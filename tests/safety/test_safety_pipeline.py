@@ -365,8 +365,9 @@ def test_contact_lost_clamps_the_approach_to_the_reapproach_speed() -> None:
 
 
 def test_contact_lost_mid_slide_slows_within_the_acceleration_limit_then_trips() -> None:
-    """Sliding at 100 mm/s when contact goes: the speed falls to the re-approach speed at the
-    acceleration limit (4 cycles at 3 m/s^2), stays there, and the run trips once the tool has moved
+    """Sliding at 100 mm/s when contact goes: the tool never moves towards the surface faster than
+    the re-approach speed; its speed falls to the re-approach speed at the acceleration limit (4
+    cycles at 3 m/s^2) and stays there; the run trips once the tool has moved
     contact_lost_distance_m from where contact went."""
     config = SafetyConfig()
     pipeline, ctx = make_pipeline(config), nominal_context()
@@ -382,6 +383,9 @@ def test_contact_lost_mid_slide_slows_within_the_acceleration_limit_then_trips()
             set_command(ctx, (0.0, 0.1, -0.05))
             pipeline.run(ctx)
             cycles += 1
+            # towards the lost surface (-z) never faster than the re-approach speed, from the first
+            # cycle: the output blends the slide (vz = 0) with a target of at most 20 mm/s
+            assert -ctx.command.cart_velocity[2] <= 0.02 + 1e-12
             if cycles >= slow_after:
                 assert speed(ctx) <= 0.02 + 1e-12
             ctx.measured_position += ctx.command.cart_velocity * DT
