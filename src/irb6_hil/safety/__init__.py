@@ -12,9 +12,6 @@ Typical use in the loop (see ``Supervisor.guard``)::
 
 from __future__ import annotations
 
-# The config package imports safety.config through its schema; loading it first keeps
-# `import irb6_hil.safety` free of a circular import whichever package is imported first.
-import irb6_hil.config  # noqa: F401
 from irb6_hil.safety import reasons
 from irb6_hil.safety.config import Box, SafetyConfig, StopCategories
 from irb6_hil.safety.context import MotionCommand, SafetyContext
