@@ -33,7 +33,7 @@ _U = np.uint64
 _ONES = _U(0x0101010101010101)
 _LOW_NIBBLES = _U(0x0F0F0F0F0F0F0F0F)
 _ALL = 0xFFFFFFFFFFFFFFFF
-BLOCK_ROWS = 2048  # rows decoded per step
+BLOCK_ROWS = 4096  # rows decoded per step
 
 
 def _words(digits: int) -> list[tuple[int, int]]:

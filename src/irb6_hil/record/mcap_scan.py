@@ -12,9 +12,11 @@ messages, schema and channel records) goes through a per-record path.
 from __future__ import annotations
 
 import io
+import struct
 import zlib
+from collections import deque
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -251,23 +253,42 @@ def _chunk(body: memoryview) -> tuple[str, memoryview, int, int]:
     return compression, body[start + 8 : start + 8 + records_len], uncompressed_size, crc
 
 
-def _decompress_into(item: tuple[str, memoryview, int, int], target: memoryview) -> None:
-    """Decompress one chunk into its slice of the batch buffer (runs on the thread pool)."""
+def _decompress(item: tuple[str, memoryview, int, int]) -> bytes:
     compression, payload, size, _crc = item
     if compression == "":
-        target[:] = payload
-        return
+        return bytes(payload)
     if compression != "zstd":
         raise LogFormatError(f"unsupported chunk compression {compression!r}")
-    reader = zstandard.ZstdDecompressor().stream_reader(payload)
-    got = 0
-    while got < size:
-        n = reader.readinto(target[got:])
-        if n == 0:
-            break
-        got += n
-    if got != size:
-        raise LogFormatError(f"chunk decompressed to {got} bytes, expected {size}")
+    data: bytes = zstandard.ZstdDecompressor().decompress(payload, max_output_size=size)
+    return data
+
+
+def _decompress_batch(batch: list[tuple[str, memoryview, int, int]], validate_crcs: bool) -> bytes:
+    """The concatenated record streams of a batch of chunks (runs on a worker thread).
+
+    ``multi_decompress_to_buffer`` decompresses all frames in one call without the GIL, so the
+    main thread can frame the previous batch meanwhile.
+    """
+    dctx = zstandard.ZstdDecompressor()
+    sizes = [item[2] for item in batch]
+    try:
+        if all(item[0] == "zstd" for item in batch) and hasattr(dctx, "multi_decompress_to_buffer"):
+            collection = dctx.multi_decompress_to_buffer(
+                [item[1] for item in batch],
+                decompressed_sizes=struct.pack(f"<{len(sizes)}Q", *sizes),
+                threads=1,
+            )
+            parts: list[Any] = [collection[i] for i in range(len(collection))]
+        else:
+            parts = [_decompress(item) for item in batch]
+    except zstandard.ZstdError as err:
+        raise LogFormatError(f"corrupt chunk: {err}") from err
+    for item, part in zip(batch, parts, strict=True):
+        if len(part) != item[2]:
+            raise LogFormatError(f"chunk decompressed to {len(part)} bytes, expected {item[2]}")
+        if validate_crcs and item[3] and zlib.crc32(part) != item[3]:
+            raise LogFormatError("chunk CRC mismatch")
+    return b"".join(parts)
 
 
 def scan_file(path: Path, pool: ThreadPoolExecutor, validate_crcs: bool = False) -> FileScan:
@@ -284,34 +305,25 @@ def scan_file(path: Path, pool: ThreadPoolExecutor, validate_crcs: bool = False)
         raise LogFormatError(f"{path}: not an MCAP file")
     expected = sum(_chunk(b)[2] for op, b in _records(data, FileScan(path)) if op == OP_CHUNK)
     framer = _Framer(scan, expected)
+    in_flight: deque[Future[bytes]] = deque()
     batch: list[tuple[str, memoryview, int, int]] = []
     batch_bytes = 0
 
-    def run_batch() -> None:
-        """Decompress the collected chunks on the pool into one buffer, then frame it.
+    def frame_done(keep: int) -> None:
+        """Frame decompressed batches in order until at most ``keep`` are still in flight."""
+        while len(in_flight) > keep:
+            try:
+                buffer = in_flight.popleft().result()
+            except LogFormatError as err:
+                raise LogFormatError(f"{path}: {err}") from err
+            framer.frame(memoryview(buffer))
 
-        Not overlapped with framing on purpose: the pool threads need the GIL between chunks, and
-        a main thread busy in numpy would make each of them wait a whole switch interval.
-        """
+    def submit() -> None:
         nonlocal batch, batch_bytes
-        if not batch:
-            return
-        buffer = np.empty(batch_bytes, dtype=np.uint8)  # no zero-fill: every byte is written
-        view = buffer.data
-        targets, offset = [], 0
-        for item in batch:
-            targets.append(view[offset : offset + item[2]])
-            offset += item[2]
-        try:
-            list(pool.map(_decompress_into, batch, targets))
-        except zstandard.ZstdError as err:
-            raise LogFormatError(f"{path}: corrupt chunk: {err}") from err
-        if validate_crcs:
-            for item, target in zip(batch, targets, strict=True):
-                if item[3] and zlib.crc32(target) != item[3]:
-                    raise LogFormatError(f"{path}: chunk CRC mismatch")
-        batch, batch_bytes = [], 0
-        framer.frame(view)
+        if batch:
+            in_flight.append(pool.submit(_decompress_batch, batch, validate_crcs))
+            batch, batch_bytes = [], 0
+        frame_done(keep=1)  # one batch decompresses while the previous one is framed
 
     data_ended = False
     for opcode, body in _records(data, scan):
@@ -319,19 +331,21 @@ def scan_file(path: Path, pool: ThreadPoolExecutor, validate_crcs: bool = False)
             batch.append(_chunk(body))
             batch_bytes += batch[-1][2]
             if batch_bytes >= BATCH_BYTES:
-                run_batch()
+                submit()
         elif opcode == OP_DATA_END:
             data_ended = True
         elif data_ended:
             continue  # the summary repeats what the data section held
         elif opcode in (OP_SCHEMA, OP_CHANNEL, OP_MESSAGE):
-            run_batch()
+            submit()
+            frame_done(keep=0)
             record = bytes([opcode]) + len(body).to_bytes(8, "little") + bytes(body)
             framer.frame(memoryview(record))
         elif opcode == OP_METADATA:
             scan.metadata.append(Metadata.read(ReadDataStream(io.BytesIO(body))))
         elif opcode == OP_ATTACHMENT:
             scan.attachments.append(Attachment.read(ReadDataStream(io.BytesIO(body))))
-    run_batch()
+    submit()
+    frame_done(keep=0)
     framer.finish()
     return scan
