@@ -12,6 +12,7 @@ files, and survives disk errors (see ``record.writer``).
 
 from __future__ import annotations
 
+import json
 import operator
 import platform
 import threading
@@ -259,6 +260,17 @@ class Recorder:
     def log_state(self, old: str, new: str, log_time_ns: int | None = None) -> None:
         """A supervisor state change as an INFO event named ``supervisor``: ``<old> -> <new>``."""
         self.log(LOG_INFO, f"{old} -> {new}", name="supervisor", log_time_ns=log_time_ns)
+
+    def log_command(
+        self, command: str, args: Mapping[str, Any], log_time_ns: int | None = None
+    ) -> None:
+        """An operator command (start, stop, reset, tare) as an INFO event named ``command``.
+
+        The message is JSON ``{"command": ..., "args": ...}`` so that replay can re-apply it
+        between the same two cycles. Called between cycles, like ``ControlCycle.command``.
+        """
+        text = json.dumps({"command": command, "args": dict(args)}, sort_keys=True, default=str)
+        self.log(LOG_INFO, text, name="command", log_time_ns=log_time_ns)
 
     def _request_loss_trip(self) -> None:
         if self._stop_on_loss:
