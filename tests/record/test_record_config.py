@@ -38,7 +38,7 @@ def test_run_directory_is_per_run_by_default(tmp_path: Path) -> None:
 
 
 def test_trip_state_and_command_events(tmp_path: Path) -> None:
-    """log_trip, log_state and log_command become foxglove.Log events replay and analyze can read."""
+    """log_trip, log_state, log_command become foxglove.Log events that replay and analyze read."""
     config = RecordConfig(directory=str(tmp_path), per_run_directory=False)
     with Recorder(config, rate_hz=120.0, run_dir=tmp_path) as recorder:
         rec = recorder.new_record()
