@@ -33,9 +33,8 @@ def _lines(stream: object, sink: queue.Queue[str]) -> None:
         sink.put(line)
 
 
-@pytest.fixture
-def peer_process() -> Iterator[subprocess.Popen[str]]:
-    """``irb6-hil sim-peer`` on vcan0 in its own process with the fake plant; SIGTERM stops it."""
+def start_peer(*extra: str) -> Iterator[subprocess.Popen[str]]:
+    """``irb6-hil sim-peer`` on vcan0 in its own process; SIGTERM stops it, exit status 0."""
     reason = socketcan_skip_reason()
     if reason:
         pytest.skip(reason)
@@ -50,10 +49,9 @@ def peer_process() -> Iterator[subprocess.Popen[str]]:
         "vcan0",
         "--config",
         "config/socketcan.yaml",
-        "--plant-factory",
-        "tests.drivers.fakes:fake_plant_factory",
         "--idle-exit-s",
         "120",
+        *extra,
     ]
     env = dict(os.environ, PYTHONPATH=str(REPO))
     process = subprocess.Popen(
@@ -69,6 +67,18 @@ def peer_process() -> Iterator[subprocess.Popen[str]]:
         process.send_signal(signal.SIGTERM)
         process.wait(timeout=120)
     assert process.returncode == 0
+
+
+@pytest.fixture
+def peer_process() -> Iterator[subprocess.Popen[str]]:
+    """The bus peer with the tests' fake plant."""
+    yield from start_peer("--plant-factory", "tests.drivers.fakes:fake_plant_factory")
+
+
+@pytest.fixture
+def paper_peer() -> Iterator[subprocess.Popen[str]]:
+    """The bus peer with the project's joint-space plant and config/socketcan.yaml's task."""
+    yield from start_peer()
 
 
 def test_daemon_and_peer_processes(peer_process: subprocess.Popen[str]) -> None:
@@ -97,3 +107,24 @@ def test_daemon_and_peer_processes(peer_process: subprocess.Popen[str]) -> None:
     assert moved[3] == pytest.approx(-3.0 * 200 * period, rel=0.03)
     assert abs(state.velocity_rad_s).max() < 0.01
     assert sample.ok, sample.reason
+
+
+def test_paper_flat_over_socketcan(paper_peer: subprocess.Popen[str], tmp_path: Path) -> None:
+    """The paper's flat task through the daemon's data path, drives and sensor in the peer process:
+    no trip, and issue 2's numbers (as tests/runtime/test_cycle_backends.py asks in-process)."""
+    from irb6_hil.runtime.cycle import DataPathCycle
+    from irb6_hil.runtime.offline import run_task
+
+    config = load_config(
+        REPO / "config/socketcan.yaml", [f"record.directory={tmp_path}"], check_stability=False
+    )
+    snapshot = run_task(DataPathCycle(config), config.runtime.rate_hz)
+    assert snapshot["state"] == "IDLE", snapshot["safety"]
+    assert snapshot["safety"]["last_trip"] is None
+    metrics = snapshot["metrics"]
+    assert metrics["task_phase"] == "done"
+    assert abs(metrics["slide_mean_fz_n"] + 40.0) <= 0.5
+    assert metrics["settling_time_s"] <= 2.0
+    assert metrics["impact_peak_n"] <= 60.0
+    predicted = 0.3 * abs(metrics["slide_mean_fz_n"])
+    assert abs(metrics["friction_y_mean_n"] - predicted) <= 0.1 * predicted

@@ -8,11 +8,13 @@ import importlib
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
 DEFAULT_CONFIG = Path("config/socketcan.yaml")
+_POLL_S = 0.2  # how often the main thread looks at the stop event
 
 
 def register(subparsers: Any) -> None:
@@ -89,11 +91,11 @@ def run(args: argparse.Namespace) -> int:
     with peer:
         nodes = ", ".join(str(node) for node in config.drivers.can.node_ids)
         print(f"sim-peer: ready on {args.interface} {args.channel} (nodes {nodes})", flush=True)
-        seen = 0
-        while not stop.is_set():
-            if peer.wait_syncs(seen + 1, args.idle_exit_s or 0.5):
-                seen = peer.syncs
-            elif args.idle_exit_s and seen > 0:
+        seen, progress = 0, time.monotonic()
+        while not stop.is_set():  # short waits: a signal only sets the event
+            if peer.wait_syncs(seen + 1, _POLL_S):
+                seen, progress = peer.syncs, time.monotonic()
+            elif args.idle_exit_s and seen and time.monotonic() - progress > args.idle_exit_s:
                 print(f"sim-peer: no SYNC for {args.idle_exit_s} s, exiting", flush=True)
                 break
     print(f"sim-peer: stopped after {peer.syncs} SYNCs", file=sys.stderr, flush=True)
