@@ -69,6 +69,9 @@ task:
   slide_distance_m: 0.3
 
 safety:
+  # The task's tool-down pose puts axis 4 exactly at the end of its [H] range (-90 deg); the robot
+  # model allows 0.5 deg beyond it and the safety layer trips outside that, with no extra margin.
+  joint_limit_margin_rad: 0.0
   # Boxes around the task: the table top is at z = 0.70 m and the tool starts 20 mm above it.
   # The commanded position lies below the surface by about F / K while pushing, hence its floor.
   workspace_measured:

@@ -37,6 +37,15 @@ def register(subparsers: Any) -> None:
         metavar="KEY=VALUE",
         help="override a config value, e.g. runtime.rate_hz=250 (repeatable)",
     )
+    parser.add_argument(
+        "--fault",
+        dest="faults",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="inject a fault on the simulated backend: AT[+DURATION]:KIND[:TARGET][=VALUE], "
+        "for example 3.2:freeze_force:z or 5+0.04:drop_tpdo:2 (repeatable)",
+    )
     parser.add_argument("--log-level", default="info", choices=("debug", "info", "warning"))
     parser.add_argument(
         "--log-format",
@@ -69,6 +78,11 @@ def _run(args: argparse.Namespace) -> int:
     configure_logging(args.log_level, args.log_format)
     try:
         config = load_config(args.config, args.overrides)
+        if args.faults:
+            from irb6_hil.sim.faults import parse_fault_spec
+
+            extra = tuple(parse_fault_spec(spec) for spec in args.faults)
+            config = config.model_copy(update={"faults": (*config.faults, *extra)})
         cycle = _build_cycle(config, args.config)
         options = DaemonOptions(
             duration_s=args.duration,

@@ -10,6 +10,7 @@ from irb6_hil.robot.config import RobotConfig
 from irb6_hil.runtime.config import RuntimeConfig
 from irb6_hil.safety.config import SafetyConfig
 from irb6_hil.sim.config import PlantConfig, StabilityConfig
+from irb6_hil.sim.faults import FaultConfig
 from irb6_hil.task.config import TaskConfig
 
 
@@ -25,3 +26,6 @@ class Irb6Config(Section):
     safety: SafetyConfig = SafetyConfig()
     runtime: RuntimeConfig = RuntimeConfig()
     record: RecordConfig = RecordConfig()
+    # Scheduled faults for the simulated drivers and plant (times since the daemon started);
+    # `irb6-hil run --fault SPEC` adds to them. Ignored by real hardware drivers.
+    faults: tuple[FaultConfig, ...] = ()

@@ -30,6 +30,7 @@ from irb6_hil import __version__
 from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController, ControlSetpoint
 from irb6_hil.drivers.base import DriveState
+from irb6_hil.drivers.faults import FaultInjector
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import ControlInputError, DriverError, Irb6Error, SafetyTrip
 from irb6_hil.record import CycleRecord, Recorder, RecordLayout
@@ -37,17 +38,21 @@ from irb6_hil.robot.position_loop import PositionLoop
 from irb6_hil.runtime.cycle_api import SlotInfo
 from irb6_hil.runtime.task_metrics import TaskMetricsTrace
 from irb6_hil.safety import SafetyContext, Supervisor, SupervisorState, build_pipeline, reasons
+from irb6_hil.safety.events import EVENT_STATE, EVENT_TRIP
 from irb6_hil.sensing.estimator import WrenchEstimator
+from irb6_hil.sensing.health import EncoderJumpDetector, StuckChannelDetector
+from irb6_hil.sim.faults import FaultSchedule
 from irb6_hil.sim.runner import expected_duration_s
 from irb6_hil.task.config import TaskConfig
 from irb6_hil.task.runner import FORCE_PHASES, Phase, TaskRunner
 
-# A setpoint lives this many periods: a drive that hears nothing for that long commands zero.
-TTL_PERIODS = 3
-# Trip reason when the flight recorder loses cycles and record.on_loss is "stop" (category 2).
-RECORDER_LOSS = "recorder_loss"
 # The status fields that cost most are refreshed this often (12 cycles: 10 Hz at 120 Hz).
 DETAIL_EVERY_CYCLES = 12
+
+
+def _finite3(values: np.ndarray) -> bool:
+    """Cheap finiteness check of a three-element vector."""
+    return all(map(math.isfinite, values.tolist()))
 
 
 class DataPathCycle:
@@ -64,7 +69,9 @@ class DataPathCycle:
         self.config_path = config_path
         self._drivers_factory = drivers_factory  # replay and tests put their own drivers in
         self.period_s = 1.0 / config.runtime.rate_hz
-        self._ttl_s = TTL_PERIODS * self.period_s
+        # A setpoint lives safety.command_ttl_slots periods: a drive that hears nothing for that
+        # long commands zero on its own (the same number the deadline policy reasons with).
+        self._ttl_s = config.safety.command_ttl_slots * self.period_s
         self._log = structlog.get_logger("irb6_hil.cycle")
         robot = config.robot
         self.loop = PositionLoop(robot)
@@ -86,6 +93,14 @@ class DataPathCycle:
         )
         self.supervisor = Supervisor(config.safety, self.pipeline)
         self.ctx = SafetyContext.zeros(5)
+        self._stuck = StuckChannelDetector(config.safety.stuck_sensor_cycles)
+        self._encoder_check = EncoderJumpDetector(robot.motors.velocity_max_rad_s)
+        self._injector: FaultInjector | None = None
+        self._faults = FaultSchedule(config.faults)
+        self._fault_time_s = 0.0
+        # A stall_cycle fault calls this with the stall in seconds; the offline stepper replaces
+        # it to turn the stall into skipped slots instead of sleeping.
+        self.stall_hook: Callable[[float], None] = time.sleep
         self._joints = np.zeros(5)
         self._tool = np.zeros(3)
         self._cart_command = np.zeros(3)
@@ -126,6 +141,10 @@ class DataPathCycle:
             )
             self.recorder.open()
             self._rec = self.recorder.new_record()
+            if len(self._faults):
+                self._injector = FaultInjector(self.drivers, self._faults)
+                for spec in self._injector.unsupported:
+                    self._log.warning("faults.unsupported", fault=spec)
             motors = self.drivers.actuator.read()
             self._estimate_pose(motors.position_rad)
             self.controller.reset(self._tool)
@@ -158,19 +177,36 @@ class DataPathCycle:
         dt = slot.period_s
         self._time_s += dt
         self._cycles += 1
+        if len(self._faults):
+            self._apply_faults(drivers, dt)
         motors = drivers.actuator.read()
         sample = drivers.force_sensor.read()
+        if not self._encoder_check.update(motors.position_rad, dt) and not self._driver_error:
+            axis = self._encoder_check.jump_axis + 1
+            self._driver_error = f"axis {axis}: encoder jumped faster than the motor can turn"
         self._estimate_pose(motors.position_rad)
         force = self.estimator.update(sample.wrench, self._joints)
 
         control_error = self._control(force, dt)
-        self._fill_safety_context(slot, sample.fresh, sample.ok, int(sample.status), motors)
-        if control_error and self.supervisor.state is SupervisorState.RUNNING:
-            category = self.config.safety.categories.control_error
-            self.supervisor.trip(SafetyTrip(reasons.CONTROL_ERROR, category, control_error))
-        if self._driver_error and self.supervisor.state is SupervisorState.RUNNING:
-            category = self.config.safety.categories.driver_error
-            self.supervisor.trip(SafetyTrip(reasons.DRIVER_ERROR, category, self._driver_error))
+        sensor_ok = sample.ok and self._stuck.update(sample.raw, sample.fresh)
+        self._fill_safety_context(slot, sample.fresh, sensor_ok, int(sample.status), motors)
+        if not sample.ok:
+            self.ctx.sensor_reason = sample.reason
+        elif not sensor_ok:
+            self.ctx.sensor_reason = f"force channel {self._stuck.stuck_channel} is stuck"
+        else:
+            self.ctx.sensor_reason = ""
+        # Errors only the loop sees go to the supervisor in every state: it ignores repeats,
+        # latches a fault while idle and escalates a stop in progress.
+        categories = self.config.safety.categories
+        if control_error:
+            self.supervisor.trip(
+                SafetyTrip(reasons.CONTROL_ERROR, categories.control_error, control_error)
+            )
+        if self._driver_error:
+            self.supervisor.trip(
+                SafetyTrip(reasons.DRIVER_ERROR, categories.driver_error, self._driver_error)
+            )
         command = self.supervisor.guard(self.ctx)
         self._apply_drive_power(drivers)
         if drivers.actuator.is_open and self.supervisor.drives_enabled:
@@ -181,6 +217,22 @@ class DataPathCycle:
         self._after_guard()
         self._record(slot, sample, motors, started_ns)
 
+    def _apply_faults(self, drivers: Drivers, dt: float) -> None:
+        """Drive the fault schedule into the simulated devices and plant (simulated setups)."""
+        previous = self._fault_time_s
+        now = previous + dt
+        self._fault_time_s = now
+        if self._injector is not None:
+            self._injector.apply(now)
+        world = drivers.world
+        if world is not None:
+            environment = getattr(world.plant, "environment", None)
+            if environment is not None:
+                environment.offset_m = self._faults.surface_offset_m(now)
+        for fault in self._faults.started_between(previous, now):
+            if fault.kind == "stall_cycle" and fault.value is not None:
+                self.stall_hook(fault.value / 1000.0)
+
     def _estimate_pose(self, motor_position_rad: np.ndarray) -> None:
         self._motor_map.motors_to_joints_into(motor_position_rad, self._joints)
         self._kinematics.tool_position_into(self._joints, self._tool)
@@ -189,6 +241,12 @@ class DataPathCycle:
         """Task and controller; the commands land in the safety context. Returns an error or ""."""
         running = self.supervisor.state is SupervisorState.RUNNING and self._task_active
         ctx = self.ctx
+        if not _finite3(force):
+            # The safety pipeline trips on the non-finite force (its own reason, non_finite);
+            # the controller is not asked to act on it.
+            ctx.command.set_zero()
+            ctx.commanded_position[:] = self._tool
+            return ""
         try:
             if running:
                 self._task_time_s += dt
@@ -287,9 +345,9 @@ class DataPathCycle:
             self._log.warning(f"safety.{event.kind}", **fields)
             if recorder is None:
                 continue
-            if event.kind == "trip":
+            if event.kind == EVENT_TRIP:
                 recorder.log_trip(event.reason, event.category, event.message)
-            elif event.kind == "state":
+            elif event.kind == EVENT_STATE:
                 recorder.log_state(event.previous_state, event.state)
             else:
                 recorder.log(3, f"{event.kind}: {event.reason} {event.message}".strip())
@@ -339,7 +397,11 @@ class DataPathCycle:
         recorder.record(rec)
         if recorder.loss_trip_requested and self.supervisor.state is SupervisorState.RUNNING:
             self.supervisor.trip(
-                SafetyTrip(RECORDER_LOSS, 2, "the flight recorder is losing cycles")
+                SafetyTrip(
+                    reasons.RECORDER_LOSS,
+                    self.config.safety.categories.recorder_loss,
+                    "the flight recorder is losing cycles",
+                )
             )
 
     # -- commands between cycles -----------------------------------------------------------------
@@ -395,9 +457,24 @@ class DataPathCycle:
 
     def _cmd_reset(self, args: Mapping[str, Any]) -> dict[str, Any]:
         ctx = self.ctx
-        self.supervisor.reset(lambda reason: self.pipeline.persisting_cause(reason, ctx))
+        self.supervisor.reset(lambda reason: self._persisting_cause(reason, ctx))
         self._driver_error = ""
+        if self.recorder is not None:
+            self.recorder.clear_loss_trip()
         return {"state": self.supervisor.state.value}
+
+    def _persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
+        """Why the cause of ``reason`` persists, or None once it is gone (reset check)."""
+        if reason == reasons.DRIVER_FAULT:
+            # The actuator latches drive faults until enable(), which performs the drives' own
+            # fault reset and refuses when the fault persists: start checks this cause again.
+            return None
+        if (
+            reason in (reasons.SENSOR_FAULT, reasons.SENSOR_STALE)
+            and self._stuck.stuck_channel >= 0
+        ):
+            return f"force channel {self._stuck.stuck_channel} is still stuck"
+        return self.pipeline.persisting_cause(reason, ctx)
 
     def _cmd_tare(self, args: Mapping[str, Any]) -> dict[str, Any]:
         drivers = self.drivers

@@ -7,6 +7,7 @@ perfect scheduler would (or an injected stall's), one nominal period apart.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -21,9 +22,18 @@ class OfflineStepper:
         self.period_ns = round(1e9 / rate_hz)
         self.next_deadline_ns = start_ns
         self.index = 0
+        self._pending_skip = 0
+        if hasattr(cycle, "stall_hook"):
+            # An injected stall becomes the slots a real scheduler would skip, without sleeping.
+            cycle.stall_hook = self._stall
+
+    def _stall(self, seconds: float) -> None:
+        self._pending_skip += math.ceil(seconds * 1e9 / self.period_ns)
 
     def step(self, skipped: int = 0, late_ns: int = 0) -> None:
         """One slot; ``skipped`` slots were lost before it (an injected stall)."""
+        skipped += self._pending_skip
+        self._pending_skip = 0
         deadline = self.next_deadline_ns + skipped * self.period_ns
         period_s = (1 + skipped) * self.period_ns / 1e9
         slot = SlotInfo(
@@ -43,16 +53,18 @@ class OfflineStepper:
         done: Callable[[], bool],
         max_cycles: int,
         before_step: Callable[[int], int] | None = None,
+        after_step: Callable[[int], None] | None = None,
     ) -> int:
-        """Step until ``done()`` or ``max_cycles``; ``before_step(index)`` may return slots to skip.
-
-        Returns the number of cycles run.
-        """
+        """Step until ``done()`` or ``max_cycles``; ``before_step(index)`` may return slots to
+        skip, ``after_step(index)`` observes each cycle. Returns the number of cycles run."""
         for count in range(max_cycles):
             if done():
                 return count
             skipped = before_step(self.index) if before_step is not None else 0
+            index = self.index
             self.step(skipped=skipped)
+            if after_step is not None:
+                after_step(index)
         return max_cycles
 
 

@@ -104,6 +104,13 @@ class SafetyConfig(Section):
         le=0.5,
         description="trip when a joint comes closer than this to an end of its range",
     )
+    stuck_sensor_cycles: int = Field(
+        default=24,
+        ge=0,
+        le=1200,
+        description="the sensor is unhealthy when a force channel's raw count stays the same for"
+        " this many fresh samples (a stuck channel; real data is noisy); 0 disables the check",
+    )
     stale_sensor_cycles: int = Field(
         default=3,
         ge=1,

@@ -110,6 +110,7 @@ class SafetyContext:
     sensor_fresh: bool = True  # a new force sample arrived this cycle
     sensor_ok: bool = True  # the sensor reports no error (its status bits are clean)
     sensor_status: int = 0  # the sensor's raw status / error bits, for the trip message
+    sensor_reason: str = ""  # the sensor's (or the health check's) own words for an error
     driver_fault: bool = False  # a driver reports a fault
     driver_reason: str = ""  # the driver's own words for it
     overrun: bool = False  # SlotInfo.overrun: the previous cycle missed this slot's deadline

@@ -149,7 +149,8 @@ class SensorHealthLimit(Limit):
             raise SafetyTrip(
                 reasons.SENSOR_FAULT,
                 self._fault_category,
-                f"force sensor reports an error, status 0x{ctx.sensor_status:04x}",
+                f"force sensor reports an error (status 0x{ctx.sensor_status:04x}"
+                f"{': ' + ctx.sensor_reason if ctx.sensor_reason else ''})",
             )
         self._stale_count = 0 if ctx.sensor_fresh else self._stale_count + 1
         if self._stale_count >= self._stale_cycles:

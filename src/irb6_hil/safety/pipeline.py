@@ -118,9 +118,11 @@ def build_pipeline(
         NonFiniteLimit(cat.non_finite),
         PeriodLimit(cat.invalid_period),
         DriverFaultLimit(cat.driver_fault),
-        SensorHealthLimit(config.stale_sensor_cycles, cat.sensor_fault, cat.sensor_stale),
         ForceCeilingLimit(np.array(config.force_ceiling_n), cat.force_ceiling),
         ForceRateLimit(config.force_rate_limit_n_per_s, cat.force_rate),
+        # After the force checks: a sample beyond the sensor's range still says "too much force",
+        # and a force trip stops at once (category 0) where a sensor fault would ramp (1).
+        SensorHealthLimit(config.stale_sensor_cycles, cat.sensor_fault, cat.sensor_stale),
         AdaptationBoundLimit(config.adaptation_bound_max_s, cat.adaptation_bound),
         DeadlineLimit(
             trip_consecutive=config.deadline_miss_trip_count,
