@@ -36,7 +36,7 @@ def test_loaded_values_equal_what_was_recorded(single_run: WrittenRun) -> None:
     expected = SyntheticRun(run_layout := single_run.recorder.layout).block(0, 1440)
     slices, int_slices = run_layout.array_slices()
     wrench = expected.floats[:, slices["sensor_wrench"]]
-    assert np.array_equal(run.channels[SENSOR]["wrench"], np.round(wrench, 4) + 0.0)
+    assert np.array_equal(run.channels[SENSOR]["wrench"], np.round(wrench, 3) + 0.0)
     kp = expected.floats[:, slices["ctl_kp"]]
     assert np.array_equal(run.channels[CONTROLLER]["kp"], np.round(kp, 10) + 0.0)
     counts = expected.ints[:, int_slices["sensor_counts"]]

@@ -74,6 +74,8 @@ class FieldLayout:
         """Values strictly inside (low, high) fit the field."""
         if self.kind == "f":
             int_digits = self.width - self.decimals - 1
+            if int_digits < 2:  # no room for "-0.": only non-negative values fit
+                return -0.5 * 10.0**-self.decimals, 10.0**int_digits
             return -(10.0 ** (int_digits - 1)), 10.0**int_digits
         if self.kind == "i":
             return -(10.0 ** (self.width - 1)), min(10.0**self.width, 2.0**63)

@@ -71,6 +71,45 @@ def parse_numbers(
     """
     kind, width, decimals = fmt
     n, m = window.shape[0], starts.size
+    if kind == "f" and width <= 8:
+        total, negative = _one_word_float(window[:, starts + width].view("<u8"), width, decimals)
+    else:
+        total, negative = _grouped(window, starts, fmt)
+    signed_total = total.view(np.int64)
+    if negative is not None:  # two's complement negation without a masked ufunc: (t ^ -1) + 1
+        flip = negative.view(np.int8).astype(np.int64)
+        np.negative(flip, out=flip)
+        np.bitwise_xor(signed_total, flip, out=signed_total)
+        np.subtract(signed_total, flip, out=signed_total)
+    if kind == "i":
+        np.copyto(out, signed_total)
+    else:
+        np.divide(signed_total, float(10**decimals), out=out)
+
+
+def _one_word_float(
+    words: npt.NDArray[np.uint64], width: int, decimals: int
+) -> tuple[npt.NDArray[np.uint64], npt.NDArray[np.bool_] | None]:
+    """A float of at most eight characters, point included, from the word ending at its end.
+
+    The bytes before the value are cleared, the point's byte is cut out by moving the bytes in
+    front of it up by one, and the remaining digits are combined as one integer.
+    """
+    point = 8 - decimals - 1  # byte index of the point within the word
+    np.bitwise_and(words, _U((_ALL << (8 * (8 - width))) & _ALL), out=words)
+    front = np.bitwise_and(words, _U((1 << (8 * point)) - 1))
+    np.left_shift(front, _U(8), out=front)
+    np.bitwise_and(words, _U(_ALL ^ ((1 << (8 * (point + 1))) - 1)), out=words)
+    np.bitwise_or(words, front, out=words)
+    return _swar(words, True)
+
+
+def _grouped(
+    window: npt.NDArray[np.void], starts: npt.NDArray[np.intp], fmt: tuple[str, int, int]
+) -> tuple[npt.NDArray[np.uint64], npt.NDArray[np.bool_] | None]:
+    """Digit groups of up to eight characters, one word each, combined by powers of ten."""
+    kind, width, decimals = fmt
+    n, m = window.shape[0], starts.size
     # numpy returns the gathered words column-major; keep every temporary in that order
     total = np.zeros((n, m), dtype=np.uint64, order="F")
     negative: npt.NDArray[np.bool_] | None = None
@@ -86,16 +125,7 @@ def parse_numbers(
             value *= _U(scale)
         total += value
         scale *= 10**length
-    signed_total = total.view(np.int64)
-    if negative is not None:  # two's complement negation without a masked ufunc: (t ^ -1) + 1
-        flip = negative.view(np.int8).astype(np.int64)
-        np.negative(flip, out=flip)
-        np.bitwise_xor(signed_total, flip, out=signed_total)
-        np.subtract(signed_total, flip, out=signed_total)
-    if kind == "i":
-        np.copyto(out, signed_total)
-    else:
-        np.divide(signed_total, float(10**decimals), out=out)
+    return total, negative
 
 
 def _swar(

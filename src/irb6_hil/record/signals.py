@@ -1,5 +1,4 @@
-"""Every recorded channel and field in one place: topic names, units, and the fixed-width number
-formats.
+"""Every recorded channel and field in one place: topics, units, fixed-width number formats.
 
 A per-cycle message is JSON (so Foxglove opens the file) written in a fixed layout: the keys in a
 fixed order, every number right-aligned in a field of fixed width (JSON allows the padding spaces),
@@ -9,11 +8,14 @@ message by message. A value that does not fit its field (out of range, NaN, infi
 message "irregular": it is written as ordinary compact JSON (NaN and infinity as null) and decoded
 the slow way.
 
-Resolutions are chosen from the physics, not from float64: forces to 1e-7 N so that metrics printed
-to 1e-3 N from a log match the simulator's (see ``analysis.metrics``), positions to 0.1 um, motor
-angles to 1e-6 rad. Replay inputs are logged exactly as integers (sensor counts, encoder counts,
-clock times in ns); the command sent to the drives is checked bit for bit through ``digest``, a
-CRC-32 of its float64 bytes.
+Resolutions follow the physics, not float64: forces to 1 mN (a JR3 count is 6-12 mN), force rates
+to 0.1 N/s, tool and controller positions to 1 um / 0.1 um, joint angles to 1 urad, motor angles to
+0.1 mrad (an encoder count is 0.77 mrad), velocities to 1e-3 rad/s, 1e-4 rad/s and 10 um/s. Every
+noisy decimal digit costs about 0.45 bytes per cycle after zstd, so these choices set the log size.
+Code that must print the same numbers from its own series as ``analyze`` prints from the log (the
+simulator's metrics) rounds them first with ``record.codec.quantize``. Replay inputs are logged
+exactly as integers (sensor counts, encoder counts, clock times in ns); the command sent to the
+drives is checked bit for bit through ``digest``, a CRC-32 of its float64 bytes.
 """
 
 from __future__ import annotations
@@ -112,7 +114,7 @@ N, NS, M, MS, RAD, RADS = "N", "ns", "m", "m/s", "rad", "rad/s"
 # fmt: off
 CHANNELS: tuple[ChannelSpec, ...] = (
     ChannelSpec(SENSOR, "irb6.Sensor", "Force/torque sensor sample of this cycle", (
-        _f("wrench", "sensor_wrench", 6, 9, 4, "N, N m",
+        _f("wrench", "sensor_wrench", 6, 8, 3, "N, N m",
            "filtered wrench in the base frame (forces then torques)", WRENCH),
         _i("counts", "sensor_counts", 6, 7, "counts", "raw sensor counts (replay input)", WRENCH),
         _i("fresh", "sensor_fresh", None, 1, "bool", "1 if a new sample arrived this cycle"),
@@ -120,23 +122,23 @@ CHANNELS: tuple[ChannelSpec, ...] = (
     )),
     ChannelSpec(MOTORS, "irb6.Motors", "Motor state read from the drives", (
         _f("position", "motor_position", "motors", 10, 4, RAD, "motor shaft angle"),
-        _f("velocity", "motor_velocity", "motors", 9, 3, RADS, "motor shaft velocity"),
+        _f("velocity", "motor_velocity", "motors", 8, 3, RADS, "motor shaft velocity"),
         _i("counts", "motor_counts", "motors", 11, "counts", "encoder counts (replay input)"),
     )),
     ChannelSpec(JOINTS, "irb6.Joints", "Joint state from the motor map", (
         _f("position", "joint_position", "joints", 10, 6, RAD, "joint angle"),
-        _f("velocity", "joint_velocity", "joints", 9, 4, RADS, "joint velocity"),
+        _f("velocity", "joint_velocity", "joints", 8, 4, RADS, "joint velocity"),
     )),
     ChannelSpec(CARTESIAN, "irb6.Cartesian", "Tool state in the base frame (forward kinematics)", (
         _f("position", "tool_position", 3, 10, 6, M, "tool position", XYZ),
-        _f("velocity", "tool_velocity", 3, 10, 5, MS, "tool velocity", XYZ),
+        _f("velocity", "tool_velocity", 3, 8, 5, MS, "tool velocity", XYZ),
     )),
     ChannelSpec(CONTROLLER, "irb6.Controller", "Per-axis adaptive impedance controller internals", (
-        _f("e", "ctl_e", 3, 9, 3, N, "force error e = fR - F (eq 5)", XYZ),
-        _f("e_dot", "ctl_e_dot", 3, 10, 2, "N/s", "filtered derivative of e", XYZ),
-        _f("em", "ctl_em", 3, 9, 3, N, "reference model output em (eq 11)", XYZ),
-        _f("em_dot", "ctl_em_dot", 3, 10, 2, "N/s", "reference model derivative", XYZ),
-        _f("q", "ctl_q", 3, 9, 3, N, "adaptation signal q", XYZ),
+        _f("e", "ctl_e", 3, 8, 3, N, "force error e = fR - F (eq 5)", XYZ),
+        _f("e_dot", "ctl_e_dot", 3, 8, 1, "N/s", "filtered derivative of e", XYZ),
+        _f("em", "ctl_em", 3, 8, 3, N, "reference model output em (eq 11)", XYZ),
+        _f("em_dot", "ctl_em_dot", 3, 8, 1, "N/s", "reference model derivative", XYZ),
+        _f("q", "ctl_q", 3, 8, 3, N, "adaptation signal q", XYZ),
         _f("f", "ctl_f", 3, 10, 7, M, "adaptive offset f(t)", XYZ),
         _f("kp", "ctl_kp", 3, 14, 10, "m/N", "adaptive proportional gain kp(t)", XYZ),
         _f("kd", "ctl_kd", 3, 15, 11, "m s/N", "adaptive derivative gain kd(t)", XYZ),
@@ -146,14 +148,14 @@ CHANNELS: tuple[ChannelSpec, ...] = (
     )),
     ChannelSpec(SETPOINT, "irb6.Setpoint", "Task setpoint of this cycle", (
         _f("position", "setpoint_position", 3, 10, 7, M, "free-space path position f0(t)", XYZ),
-        _f("force", "setpoint_force", 3, 9, 3, N, "force setpoint fR", XYZ),
+        _f("force", "setpoint_force", 3, 8, 3, N, "force setpoint fR", XYZ),
     )),
     ChannelSpec(COMMAND, "irb6.Command", "Commands before and after the safety pipeline", (
-        _f("cartesian_raw", "cmd_cartesian_raw", 3, 10, 6, MS,
+        _f("cartesian_raw", "cmd_cartesian_raw", 3, 8, 5, MS,
            "Cartesian velocity command before safety", XYZ),
-        _f("cartesian", "cmd_cartesian", 3, 10, 6, MS, "Cartesian velocity after safety", XYZ),
-        _f("motor_raw", "cmd_motor_raw", "motors", 10, 4, RADS, "motor velocity before safety"),
-        _f("motor", "cmd_motor", "motors", 10, 4, RADS, "motor velocity sent to the drives"),
+        _f("cartesian", "cmd_cartesian", 3, 8, 5, MS, "Cartesian velocity after safety", XYZ),
+        _f("motor_raw", "cmd_motor_raw", "motors", 8, 3, RADS, "motor velocity before safety"),
+        _f("motor", "cmd_motor", "motors", 8, 3, RADS, "motor velocity sent to the drives"),
         _i("clamps", "safety_clamps", None, 10, "bits", "active clamps, bit i: see metadata"),
         FieldSpec("digest", "cmd_motor", "i", None, 10, 0, "crc32",
                   "CRC-32 of the float64 bytes of motor (bit-exact replay check)",
