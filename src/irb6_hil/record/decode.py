@@ -70,7 +70,6 @@ def parse_numbers(
     gathered for all rows and values at once; the bytes before the group are masked off.
     """
     kind, width, decimals = fmt
-    n, m = window.shape[0], starts.size
     if kind == "f" and width <= 8:
         total, negative = _one_word_float(window[:, starts + width].view("<u8"), width, decimals)
     else:
