@@ -33,6 +33,8 @@ CAN = [
     "drivers.can.interface=virtual",
     "drivers.can.in_process_peer=true",
     "drivers.can.clock=sync",
+    # offline stepping gives the in-process peer thread no slack: wait for its TPDOs longer
+    "drivers.can.feedback_timeout_s=0.05",
 ]
 JR3 = ["drivers.force_sensor=jr3-mock"]
 
@@ -97,7 +99,7 @@ def _recording_drivers(observation: Observation) -> Any:
             observation.written.append(np.array(setpoints, dtype=float))
             original(setpoints, ttl_s)
 
-        actuator.write = write  # type: ignore[method-assign]
+        actuator.write = write  # type: ignore[method-assign,assignment]
         return drivers
 
     return factory
