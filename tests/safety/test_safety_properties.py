@@ -192,6 +192,10 @@ def run_pipeline_sequence(sequence: list[Step], check_consistency: bool) -> None
             pipeline.reset()  # what start() does after a reset
             previous = np.zeros(3)
             continue
+        if ctx.skipped >= CONFIG.command_ttl_slots:
+            # The stall outlived the setpoints' time to live: the drives already went to zero on
+            # their own, so the command the next output changes from is zero, not the last one.
+            previous = np.zeros(3)
         assert_within_limits(ctx, previous, step.dt)
         if check_consistency:
             assert consistent(ctx, rtol=1e-7)
