@@ -24,9 +24,12 @@ from pathlib import Path
 
 import numpy as np
 import structlog
+import zstandard
+from mcap.reader import NonSeekingReader
 
 from irb6_hil.analysis.loader import load_log
-from irb6_hil.record import RecordConfig
+from irb6_hil.record import CYCLE_TOPICS, RecordConfig
+from irb6_hil.record.mcap_scan import OP_CHUNK, FileScan, _chunk, _decompress, _records
 from irb6_hil.record.synthetic import WrittenRun, write_run
 
 RATE_HZ = 120.0
@@ -52,6 +55,42 @@ def _write_hour(run_dir: Path, cycles: int) -> tuple[WrittenRun, float]:
     started = time.perf_counter()
     written = write_run(run_dir, cycles, config=config)
     return written, time.perf_counter() - started
+
+
+def _size_breakdown(path: Path, cycles: int) -> tuple[list[str], dict[int, float]]:
+    """Per channel: uncompressed and zstd bytes per message (each channel alone, 0.5 s chunks)
+    over the first ``cycles``; and the size of the file's chunks at other zstd levels, relative
+    to level 3."""
+    per_topic: dict[str, list[bytes]] = {}
+    with path.open("rb") as stream:
+        for _schema, channel, message in NonSeekingReader(stream).iter_messages(
+            log_time_order=False
+        ):
+            messages = per_topic.setdefault(channel.topic, [])
+            if len(messages) < cycles:
+                messages.append(message.data)
+            elif all(len(v) >= cycles for v in per_topic.values()) and len(per_topic) > 9:
+                break
+    rows = []
+    step = int(RATE_HZ / 2)
+    for topic in CYCLE_TOPICS:
+        messages = per_topic[topic]
+        packed = sum(
+            len(zstandard.compress(b"".join(messages[i : i + step])))
+            for i in range(0, len(messages), step)
+        )
+        raw = sum(map(len, messages)) / len(messages)
+        z = packed / len(messages)
+        rows.append(f"| {topic} | {raw:.0f} | {z:.1f} | {z * CYCLES_PER_HOUR / 1e6:.1f} |")
+    data = path.read_bytes()
+    scan = FileScan(path)
+    chunks = [_chunk(body) for op, body in _records(data, scan) if op == OP_CHUNK][:600]
+    raw_chunks = [_decompress(c) for c in chunks]
+    sizes = {}
+    for level in (3, 9, 19):
+        ctx = zstandard.ZstdCompressor(level=level)
+        sizes[level] = sum(len(ctx.compress(c)) for c in raw_chunks)
+    return rows, {level: size / sizes[3] for level, size in sizes.items()}
 
 
 def _load(run_dir: Path, repeats: int = 3) -> tuple[float, float, int]:
@@ -83,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
         size = sum(p.stat().st_size for p in written.files)
         paced = write_run(paced_dir, int(10 * RATE_HZ), pace=True)
         load_wall, load_cpu, loaded = _load(hour_dir)
+        breakdown, levels = _size_breakdown(written.files[0], int(300 * RATE_HZ))
     per_hour_mb = size / 1e6 * CYCLES_PER_HOUR / cycles
     rows = [
         ("record() while generating flat out, wall", _us(written.record_ns)),
@@ -119,7 +159,28 @@ Loop-thread cost of `Recorder.record()`:
 Target for the median: <= 30 us. Flat out, the producer thread competes with the writer
 thread for the GIL, so p99/max there include GIL hand-overs; paced at 120 Hz the loop thread
 sleeps while the writer works, as in the daemon. Max values include interference from other
-processes on this shared machine (load average at the end: {load_avg}).
+processes on this shared machine (load average at the end: {load_avg}). GC stays enabled here
+(the daemon is meant to freeze and disable it), so CPU-time outliers include collections.
+
+## Where the bytes go
+
+Each channel's messages of the first 300 s compressed alone in 0.5 s chunks (an underestimate of
+the file, which interleaves the channels):
+
+| channel | uncompressed B/msg | zstd B/msg | MB/h |
+|---|---:|---:|---:|
+"""
+        + "\n".join(breakdown)
+        + f"""
+
+The file's first 600 chunks recompressed at zstd level 9 would make {per_hour_mb * levels[9]:.1f}
+MB/h, at level 19 {per_hour_mb * levels[19]:.1f} MB/h (the mcap writer always uses level 3).
+
+The cost is entropy, not layout: about 100 numbers per cycle, half of them carrying sensor noise
+(it propagates through e, q, xR, xC, the commands and the motor states). zstd spends about 0.45
+byte per noisy decimal digit, and the digits kept are the physical resolutions listed in
+`record/signals.py` (1 mN, 1 um, 0.1 mrad, ...). 40 MB/h needs fewer or coarser noisy fields,
+or a binary delta encoding instead of JSON.
 
 Machine (`lscpu | head`):
 
