@@ -20,8 +20,8 @@ BACKENDS = {
         "drivers.can.interface=virtual",
         "drivers.can.in_process_peer=true",
         "drivers.can.clock=sync",
-    # offline stepping gives the in-process peer thread no slack: wait for its TPDOs longer
-    "drivers.can.feedback_timeout_s=0.05",
+        # offline stepping gives the in-process peer thread no slack: wait for its TPDOs longer
+        "drivers.can.feedback_timeout_s=0.05",
     ],
 }
 
