@@ -149,6 +149,11 @@ class CycleRecord:
     # supervisor
     supervisor_state: str = "IDLE"
     task_phase: str = ""
+    # replay inputs, bit-exact: float64 values viewed as int32 pairs (see signals.INPUT)
+    in_wrench_bits: IntArray = field(default_factory=_izeros)  # (12,)
+    in_motor_position_bits: IntArray = field(default_factory=_izeros)  # (10,)
+    in_period_bits: IntArray = field(default_factory=_izeros)  # (2,)
+    in_flags: IntArray = field(default_factory=_izeros)  # (3,) fresh, enabled, fault
 
     @classmethod
     def allocate(cls, layout: RecordLayout) -> CycleRecord:

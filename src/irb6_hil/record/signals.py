@@ -35,6 +35,7 @@ SETPOINT = f"{NAMESPACE}/setpoint"
 COMMAND = f"{NAMESPACE}/command"
 TIMING = f"{NAMESPACE}/timing"
 SUPERVISOR = f"{NAMESPACE}/supervisor"
+INPUT = f"{NAMESPACE}/input"  # the data path's inputs, bit-exact, for replay
 
 # Sparse channels.
 EVENTS = f"{NAMESPACE}/events"  # foxglove.Log: trips, state changes, operator commands
@@ -173,6 +174,17 @@ CHANNELS: tuple[ChannelSpec, ...] = (
         FieldSpec("state", "supervisor_state", "s", None, 12, 0, "",
                   "IDLE, RUNNING, STOPPING or FAULT"),
         FieldSpec("phase", "task_phase", "s", None, 16, 0, "", "task phase name"),
+    )),
+    ChannelSpec(INPUT, "irb6.Input", "What the data path read this cycle, bit-exact (replay)", (
+        # Each float64 as its two 32-bit halves (int32, native byte order): exact, and within
+        # the fixed-width integer fields. Five motors (the IRb 6) give ten halves.
+        _i("wrench_bits", "in_wrench_bits", 12, 11, "float64 halves",
+           "the driver's wrench in the sensor frame, IEEE-754 bits as int32 pairs"),
+        _i("motor_position_bits", "in_motor_position_bits", 10, 11, "float64 halves",
+           "the driver's motor angles, IEEE-754 bits as int32 pairs"),
+        _i("period_bits", "in_period_bits", 2, 11, "float64 halves", "the measured period"),
+        _i("flags", "in_flags", 3, 1, "bool", "motor feedback fresh, drives enabled, fault",
+           ("fresh", "enabled", "fault")),
     )),
 )
 # fmt: on

@@ -163,7 +163,12 @@ class SyntheticRun:
             floats[:, s] = values[name]
         ints = np.zeros((n, self._n_int), dtype=np.int64)
         int_values = {"sensor_counts": counts, "motor_counts": enc,
-                      "ctl_engaged": np.outer(engaged, [0, 0, 1]).astype(np.int64)}  # fmt: skip
+                      "ctl_engaged": np.outer(engaged, [0, 0, 1]).astype(np.int64),
+                      # replay inputs: the same signals as int32 halves of their float64 bits
+                      "in_wrench_bits": wrench.view(np.int32).astype(np.int64),
+                      "in_motor_position_bits": motor_pos_m.view(np.int32).astype(np.int64),
+                      "in_period_bits": np.tile(np.array([dt]).view(np.int32), (n, 1)),
+                      "in_flags": np.tile([1, 1, 0], (n, 1))}  # fmt: skip
         for name, s in self._int_slices.items():
             ints[:, s] = int_values[name]
         deadline = self.t0_ns + i * self.period_ns

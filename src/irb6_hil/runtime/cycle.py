@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 import structlog
+from pydantic import BaseModel
 
 from irb6_hil import __version__
 from irb6_hil.config.schema import Irb6Config
@@ -104,6 +105,14 @@ class DataPathCycle:
         self._joints = np.zeros(5)
         self._tool = np.zeros(3)
         self._cart_command = np.zeros(3)
+        self._motor_command_raw = np.zeros(5)
+        self._counts_per_rad = robot.motors.encoder_counts_per_rev / (2.0 * math.pi)
+        self._counts_f = np.zeros(5)
+        self._joint_velocity = np.zeros(5)
+        self._tool_velocity = np.zeros(3)
+        self._task_buf = np.zeros(5)
+        self._jac_buf = self._kinematics.new_jacobian_buffer()
+        self._period_buf = np.zeros(1)
         self._force = np.zeros(3)
         capacity = math.ceil(expected_duration_s(config) / self.period_s)
         self.metrics_trace = TaskMetricsTrace(capacity)
@@ -262,10 +271,12 @@ class DataPathCycle:
                 ctx.command.cart_velocity[:] = self._cart_command
                 ctx.command.joint_velocity[:] = result.joint_velocity_rad_s
                 ctx.command.motor_velocity[:] = result.motor_velocity_rad_s
+                self._motor_command_raw[:] = result.motor_velocity_rad_s
                 ctx.commanded_position[:] = out.xc
             else:
                 ctx.command.set_zero()
                 ctx.commanded_position[:] = self._tool
+                self._motor_command_raw[:] = 0.0
         except ControlInputError as err:
             # A non-finite measurement is also in the safety context, where the pipeline trips
             # on it with its own reason; this covers what only the controller can see.
@@ -367,8 +378,25 @@ class DataPathCycle:
         rec.sensor_status = int(sample.status)
         rec.motor_position[:] = motors.position_rad
         rec.motor_velocity[:] = motors.velocity_rad_s
+        np.rint(motors.position_rad * self._counts_per_rad, out=self._counts_f)
+        rec.motor_counts[:] = self._counts_f
         rec.joint_position[:] = self._joints
+        self._motor_map.motor_to_joint_velocity_into(
+            self._joints, motors.velocity_rad_s, self._joint_velocity
+        )
+        rec.joint_velocity[:] = self._joint_velocity
+        self._kinematics.evaluate_into(self._joints, self._task_buf, self._jac_buf)
+        np.matmul(self._jac_buf[:3], self._joint_velocity, out=self._tool_velocity)
         rec.tool_position[:] = self._tool
+        rec.tool_velocity[:] = self._tool_velocity
+        # Replay inputs, bit-exact: the float64 values the data path consumed, as int64 bits.
+        rec.in_wrench_bits[:] = np.asarray(sample.wrench, dtype=np.float64).view(np.int32)
+        rec.in_motor_position_bits[:] = np.asarray(motors.position_rad, np.float64).view(np.int32)
+        self._period_buf[0] = slot.period_s
+        rec.in_period_bits[:] = self._period_buf.view(np.int32)
+        rec.in_flags[0] = motors.fresh
+        rec.in_flags[1] = motors.enabled
+        rec.in_flags[2] = motors.fault
         rec.ctl_e[:] = out.e
         rec.ctl_e_dot[:] = out.e_dot
         rec.ctl_em[:] = out.em
@@ -385,6 +413,7 @@ class DataPathCycle:
         rec.setpoint_force[:] = setpoint.force_setpoint
         rec.cmd_cartesian_raw[:] = self._cart_command
         rec.cmd_cartesian[:] = command.cart_velocity
+        rec.cmd_motor_raw[:] = self._motor_command_raw
         rec.cmd_motor[:] = command.motor_velocity
         rec.safety_clamps = self.supervisor.record.clamp_mask
         rec.deadline_ns = slot.deadline_ns
@@ -416,7 +445,15 @@ class DataPathCycle:
         }.get(name)
         if handler is None:
             raise Irb6Error(f"unknown command {name!r}: use start, stop, reset or tare")
-        return handler(args)
+        reply = handler(args)
+        if self.recorder is not None:
+            # Logged with its arguments so that replay applies it between the same two cycles.
+            plain = {
+                key: value.model_dump(mode="json") if isinstance(value, BaseModel) else value
+                for key, value in args.items()
+            }
+            self.recorder.log_command(name, plain)
+        return reply
 
     def _cmd_start(self, args: Mapping[str, Any]) -> dict[str, Any]:
         drivers = self.drivers
@@ -426,6 +463,10 @@ class DataPathCycle:
         task_config = args.get("task_config")
         if isinstance(task_config, TaskConfig):
             self.task = TaskRunner(task_config)
+        elif isinstance(task_config, Mapping):  # a replayed command: the task as logged
+            from irb6_hil.config.loader import validate
+
+            self.task = TaskRunner(validate(TaskConfig, task_config, "replayed start"))
         elif args.get("task"):
             self._load_task(str(args["task"]))
         self.supervisor.start()

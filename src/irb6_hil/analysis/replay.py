@@ -1,0 +1,268 @@
+"""Replay a recorded run: its logged sensor and encoder inputs through the controller and safety.
+
+The recorder logs the data path's inputs bit-exact (``/irb6/input``: the driver's wrench and motor
+angles as the two 32-bit halves of each float64, the measured period, the motor flags) next to the
+sensor status and the slot timing, and the operator commands as ``command`` events. Replay serves
+those inputs through two small drivers to a fresh :class:`~irb6_hil.runtime.cycle.DataPathCycle`,
+cycle by cycle, applying each command between the same two cycles. With the logged configuration
+the motor commands come out bit for bit as logged (checked against the command channel's CRC-32
+digest); with another configuration the same inputs show what those gains would have commanded.
+
+Replay is open loop: the plant is not simulated again, so with another configuration the inputs
+are still those the original commands produced.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from irb6_hil.analysis.loader import RunLog, load_log
+from irb6_hil.config.loader import validate
+from irb6_hil.config.schema import Irb6Config
+from irb6_hil.drivers.base import (
+    Actuator,
+    ActuatorFault,
+    ForceSample,
+    ForceSensor,
+    MotorState,
+    SensorStatus,
+)
+from irb6_hil.drivers.registry import DriverContext, Drivers
+from irb6_hil.errors import ConfigError
+from irb6_hil.record.signals import COMMAND, INPUT, SENSOR, TIMING
+from irb6_hil.runtime.cycle import DataPathCycle
+from irb6_hil.runtime.cycle_api import SlotInfo
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _float64(halves: npt.NDArray[np.int64], width: int) -> FloatArray:
+    """int32 halves (as logged, one row per cycle) back into float64 values."""
+    pairs = np.ascontiguousarray(halves.astype(np.int32))
+    return pairs.view(np.float64).reshape(-1, width)
+
+
+@dataclass(frozen=True)
+class ReplayInputs:
+    """One run's per-cycle inputs, as the data path consumed them."""
+
+    wrench: FloatArray  # (n, 6) sensor frame
+    raw: npt.NDArray[np.int64]  # (n, 6)
+    sensor_fresh: npt.NDArray[np.int64]
+    sensor_status: npt.NDArray[np.int64]
+    motor_position: FloatArray  # (n, motors)
+    motor_flags: npt.NDArray[np.int64]  # (n, 3) fresh, enabled, fault
+    period_s: FloatArray  # (n,)
+    deadline_ns: npt.NDArray[np.int64]
+    wake_latency_ns: npt.NDArray[np.int64]
+    skipped: npt.NDArray[np.int64]
+    overrun: npt.NDArray[np.int64]
+    cycle_index: npt.NDArray[np.int64]
+    digest: npt.NDArray[np.int64]  # CRC-32 of the logged motor command
+
+    @classmethod
+    def from_log(cls, run: RunLog) -> ReplayInputs:
+        """The inputs of ``run``; a ConfigError if the log has no replay channel."""
+        if INPUT not in run.channels:
+            raise ConfigError("this log has no /irb6/input channel: it cannot be replayed")
+        inputs, sensor, timing = run.channels[INPUT], run.channels[SENSOR], run.channels[TIMING]
+        return cls(
+            wrench=_float64(inputs["wrench_bits"], 6),
+            raw=sensor["counts"],
+            sensor_fresh=sensor["fresh"],
+            sensor_status=sensor["status"],
+            motor_position=_float64(inputs["motor_position_bits"], 5),
+            motor_flags=inputs["flags"],
+            period_s=_float64(inputs["period_bits"], 1)[:, 0],
+            deadline_ns=timing["deadline"],
+            wake_latency_ns=timing["wake_latency"],
+            skipped=timing["skipped"],
+            overrun=timing["overrun"],
+            cycle_index=timing["cycle"],
+            digest=run.channels[COMMAND]["digest"],
+        )
+
+
+class _ReplayClock:
+    def __init__(self) -> None:
+        self.now_ns = 0
+
+    def __call__(self) -> int:
+        return self.now_ns
+
+
+class ReplayForceSensor(ForceSensor):
+    """Serves the logged force samples, one per cycle."""
+
+    backend = "replay"
+
+    def __init__(self, config: Irb6Config, inputs: ReplayInputs, clock: _ReplayClock) -> None:
+        super().__init__(config.drivers.sensor, clock)
+        self._inputs = inputs
+        self.index = 0
+
+    def _open(self) -> None:
+        pass
+
+    def _read(self) -> ForceSample:
+        k, inputs = self.index, self._inputs
+        return ForceSample(
+            inputs.wrench[k].copy(),
+            inputs.raw[k].copy(),
+            self._clock(),
+            bool(inputs.sensor_fresh[k]),
+            SensorStatus(int(inputs.sensor_status[k])),
+            "",
+        )
+
+    def _tare(self) -> None:
+        pass  # the logged wrench already contains the tare of the original run
+
+
+class ReplayActuator(Actuator):
+    """Serves the logged motor angles and keeps the setpoints the cycle writes."""
+
+    backend = "replay"
+
+    def __init__(self, inputs: ReplayInputs, clock: _ReplayClock) -> None:
+        super().__init__(inputs.motor_position.shape[1], clock)
+        self._inputs = inputs
+        self.index = 0
+        self.written: list[FloatArray] = []
+
+    def _open(self) -> None:
+        pass
+
+    def _read(self) -> MotorState:
+        k, inputs = self.index, self._inputs
+        fresh, _, fault = (bool(v) for v in inputs.motor_flags[k])
+        if fault and not self.status.faults:
+            self.set_fault(ActuatorFault.DRIVE_FAULT, "fault replayed from the log")
+        position = inputs.motor_position[k].copy()
+        return MotorState(position, np.zeros_like(position), self._clock(), fresh, True, fault, "")
+
+    def _write(self, setpoints_rad_s: FloatArray, deadline_ns: int) -> None:
+        self.written.append(setpoints_rad_s.copy())
+
+    def _expire(self) -> None:
+        pass
+
+    def _enable(self) -> None:
+        pass
+
+    def _disable(self) -> None:
+        pass
+
+    def _quick_stop(self) -> None:
+        pass
+
+
+def logged_commands(run: RunLog) -> list[tuple[int, str, dict[str, Any]]]:
+    """Operator commands of the run as (log time ns, command, args), in order."""
+    commands = []
+    for event in run.events:
+        if event.name != "command":
+            continue
+        try:
+            data = json.loads(event.message)
+        except ValueError:
+            continue
+        commands.append((event.log_time_ns, str(data["command"]), dict(data.get("args", {}))))
+    return commands
+
+
+@dataclass
+class ReplayResult:
+    """What a replay produced."""
+
+    cycles: int
+    matching_cycles: int  # motor command bit for bit as logged (the digest agrees)
+    first_mismatch: int | None
+    log_dir: Path
+    snapshot: dict[str, Any]
+
+    @property
+    def exact(self) -> bool:
+        """Every cycle's motor command matched the log."""
+        return self.matching_cycles == self.cycles
+
+
+def logged_config(run: RunLog, source: str) -> Irb6Config:
+    """The resolved configuration recorded in the run."""
+    data = run.config()
+    if not data:
+        raise ConfigError(f"{source}: the log holds no resolved configuration")
+    return validate(Irb6Config, data, f"{source} (recorded config)")
+
+
+def replay(
+    paths: list[Path], config: Irb6Config | None = None, out_dir: Path | None = None
+) -> ReplayResult:
+    """Replay the run in ``paths`` with its own configuration, or with ``config``."""
+    run = load_log(paths)
+    source = str(paths[0])
+    original = logged_config(run, source)
+    use = config if config is not None else original
+    inputs = ReplayInputs.from_log(run)
+    directory = out_dir if out_dir is not None else Path(tempfile.mkdtemp(prefix="irb6-replay-"))
+    use = use.model_copy(
+        update={
+            "record": use.record.model_copy(update={"directory": str(directory)}),
+            "faults": (),  # the faults are in the logged inputs already
+        }
+    )
+    clock = _ReplayClock()
+    sensor = ReplayForceSensor(use, inputs, clock)
+    actuator = ReplayActuator(inputs, clock)
+
+    def drivers_factory(cfg: Irb6Config) -> Drivers:
+        actuator.open()
+        sensor.open()
+        return Drivers(sensor, actuator, DriverContext(cfg))
+
+    cycle = DataPathCycle(use, drivers_factory=drivers_factory)
+    commands = logged_commands(run)
+    n = inputs.deadline_ns.shape[0]
+    matching = 0
+    first_mismatch: int | None = None
+    cycle.open()
+    log_dir = cycle.recorder.run_dir if cycle.recorder is not None else directory
+    try:
+        next_command = 0
+        for k in range(n):
+            deadline = int(inputs.deadline_ns[k])
+            while next_command < len(commands) and commands[next_command][0] < deadline:
+                _, name, args = commands[next_command]
+                next_command += 1
+                try:
+                    cycle.command(name, args)
+                except Exception:
+                    pass
+            sensor.index = actuator.index = k
+            clock.now_ns = deadline
+            slot = SlotInfo(
+                index=int(inputs.cycle_index[k]),
+                deadline_ns=deadline,
+                wake_ns=deadline + int(inputs.wake_latency_ns[k]),
+                period_s=float(inputs.period_s[k]),
+                skipped=int(inputs.skipped[k]),
+                overrun=bool(inputs.overrun[k]),
+            )
+            cycle.step(slot)
+            digest = zlib.crc32(np.ascontiguousarray(cycle.ctx.command.motor_velocity).tobytes())
+            if digest == int(inputs.digest[k]):
+                matching += 1
+            elif first_mismatch is None:
+                first_mismatch = k
+        snapshot = cycle.snapshot()
+    finally:
+        cycle.close()
+    return ReplayResult(n, matching, first_mismatch, log_dir, snapshot)

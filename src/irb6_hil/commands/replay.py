@@ -1,0 +1,72 @@
+"""`irb6-hil replay LOG [--config OTHER]`: feed a recorded run's inputs through the controller."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: Any) -> None:
+    """Add the ``replay`` subcommand."""
+    parser = subparsers.add_parser(
+        "replay",
+        help="feed a recorded run's sensor and encoder inputs through the controller again",
+        description="Replay the logged sensor and encoder inputs of a run (an .mcap file or a "
+        "run directory) through the controller and the safety layer. With the run's own "
+        "configuration the motor commands must match the log bit for bit; with --config OTHER "
+        "a new log is written and the metrics of both are printed side by side.",
+    )
+    parser.add_argument("log", nargs="+", type=Path, metavar="LOG")
+    parser.add_argument("--config", type=Path, metavar="OTHER", help="replay with this config")
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE"
+    )
+    parser.add_argument("--out", type=Path, metavar="DIR", help="where the replay's log goes")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Handler of ``irb6-hil replay``."""
+    from irb6_hil.analysis.loader import load_log
+    from irb6_hil.analysis.metrics import compute_metrics
+    from irb6_hil.analysis.replay import replay
+    from irb6_hil.config import load_config
+    from irb6_hil.logging_setup import configure_logging
+
+    configure_logging("warning")  # events go to stderr; stdout is the report
+    other = load_config(args.config, args.overrides) if args.config is not None else None
+    result = replay(list(args.log), other, args.out)
+    original = compute_metrics(load_log(list(args.log)).metrics_input()).as_dict()
+    replayed = compute_metrics(load_log([result.log_dir]).metrics_input()).as_dict()
+    report = {
+        "cycles": result.cycles,
+        "matching_cycles": result.matching_cycles,
+        "exact": result.exact,
+        "first_mismatch": result.first_mismatch,
+        "replay_log": str(result.log_dir),
+        "original": original,
+        "replayed": replayed,
+    }
+    if args.json:
+        print(json.dumps(report, sort_keys=True))
+    else:
+        verdict = (
+            "bit for bit" if result.exact else f"first differs at cycle {result.first_mismatch}"
+        )
+        print(f"replayed {result.cycles} cycles; {result.matching_cycles} commands as logged "
+              f"({verdict}); new log: {result.log_dir}")  # fmt: skip
+        print(f"  {'metric':<34} {'original':>12} {'replayed':>12}")
+        for key, value in original.items():
+            print(f"  {key:<34} {_text(value):>12} {_text(replayed.get(key)):>12}")
+    return 0 if (result.exact or other is not None) else 1
+
+
+def _text(value: Any) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    return str(value)

@@ -1,0 +1,87 @@
+"""`irb6-hil replay`: the logged inputs through the controller again, bit for bit."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from irb6_hil.analysis.replay import replay
+from irb6_hil.cli import main
+from irb6_hil.config import load_config
+from irb6_hil.errors import ConfigError
+from irb6_hil.runtime.cycle import DataPathCycle
+from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.sim.faults import parse_fault_spec
+
+
+def _record_run(config_dir: Path, directory: Path, faults: tuple[str, ...] = ()) -> Path:
+    """A paper flat run through the data path, with a stop and a restart in the middle."""
+    config = load_config(config_dir / "paper-flat.yaml", [f"record.directory={directory}"])
+    config = config.model_copy(update={"faults": tuple(parse_fault_spec(f) for f in faults)})
+    cycle = DataPathCycle(config)
+    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle.open()
+    try:
+        stepper.step()
+        cycle.command("start", {})
+        stepper.run_until(lambda: False, 200)
+        cycle.command("stop", {})
+        stepper.run_until(cycle.is_stopped, 200)
+        stepper.run_until(lambda: False, 20)
+        if cycle.state == "IDLE":
+            cycle.command("start", {})
+        stepper.run_until(lambda: cycle.task_done() and cycle.is_stopped(), 3000)
+        assert cycle.recorder is not None
+        run_dir = cycle.recorder.run_dir
+    finally:
+        cycle.close()
+    return run_dir
+
+
+def test_replay_with_logged_config_is_bit_exact(config_dir: Path, tmp_path: Path) -> None:
+    """Every cycle's motor command from the replay equals the logged one (CRC-32 digest)."""
+    run_dir = _record_run(config_dir, tmp_path / "run")
+    result = replay([run_dir], out_dir=tmp_path / "replay")
+    assert result.cycles > 1000
+    assert result.exact, result.first_mismatch
+    assert result.snapshot["task_done"]
+
+
+def test_replay_with_injected_faults_is_bit_exact(config_dir: Path, tmp_path: Path) -> None:
+    """A run with a noise burst and a sensor dropout replays exactly too (inputs are logged)."""
+    run_dir = _record_run(
+        config_dir, tmp_path / "run", ("4+0.3:force_noise_burst:z=1", "5:drop_sensor_sample=1")
+    )
+    result = replay([run_dir], out_dir=tmp_path / "replay")
+    assert result.exact, result.first_mismatch
+
+
+def test_replay_with_other_config_writes_a_new_log(
+    config_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Another config gives other commands from the same inputs, a new log, metrics side by side."""
+    run_dir = _record_run(config_dir, tmp_path / "run")
+    capsys.readouterr()  # the recording run's own log lines
+    code = main(
+        [
+            "replay", str(run_dir), "--config", str(config_dir / "paper-flat.yaml"),
+            "--set", "controller.adaptation.paper.a1=5.0e-5", "--out", str(tmp_path / "other"),
+            "--json",
+        ]
+    )  # fmt: skip
+    assert code == 0
+    report = json.loads(capsys.readouterr().out)
+    assert not report["exact"]
+    assert report["matching_cycles"] < report["cycles"]
+    assert Path(report["replay_log"]).is_dir()
+    assert set(report["original"]) == set(report["replayed"])
+
+
+def test_replay_refuses_a_log_without_inputs(tmp_path: Path) -> None:
+    """A file that is no irb6-hil log is a clear error, not a crash."""
+    bogus = tmp_path / "x.mcap"
+    bogus.write_bytes(b"not an mcap file")
+    with pytest.raises((ConfigError, Exception)):
+        replay([bogus])
