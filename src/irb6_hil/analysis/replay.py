@@ -14,6 +14,7 @@ are still those the original commands produced.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import tempfile
 import zlib
@@ -36,7 +37,7 @@ from irb6_hil.drivers.base import (
     SensorStatus,
 )
 from irb6_hil.drivers.registry import DriverContext, Drivers
-from irb6_hil.errors import ConfigError
+from irb6_hil.errors import ConfigError, Irb6Error
 from irb6_hil.record.signals import COMMAND, INPUT, SENSOR, TIMING
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.cycle_api import SlotInfo
@@ -242,10 +243,9 @@ def replay(
             while next_command < len(commands) and commands[next_command][0] < deadline:
                 _, name, args = commands[next_command]
                 next_command += 1
-                try:
+                # A refusal (the log has only accepted commands) is replayed as it happens.
+                with contextlib.suppress(Irb6Error):
                     cycle.command(name, args)
-                except Exception:
-                    pass
             sensor.index = actuator.index = k
             clock.now_ns = deadline
             slot = SlotInfo(
