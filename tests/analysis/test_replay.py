@@ -85,3 +85,20 @@ def test_replay_refuses_a_log_without_inputs(tmp_path: Path) -> None:
     bogus.write_bytes(b"not an mcap file")
     with pytest.raises((ConfigError, Exception)):
         replay([bogus])
+
+
+@pytest.mark.parametrize("name", ["paper-flat.yaml", "paper-incline.yaml"])
+def test_analyze_reports_what_sim_printed(
+    config_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], name: str
+) -> None:
+    """`analyze` on the log of a paper run (`sim --record`) reports the numbers `sim` printed."""
+    assert main(["sim", "--config", str(config_dir / name), "--json", "--record",
+                 str(tmp_path)]) == 0  # fmt: skip
+    printed = json.loads(capsys.readouterr().out)
+    (run_dir,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    assert main(["analyze", "--json", str(run_dir)]) == 0
+    analyzed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key, value in printed.items():
+        if key == "predicted_ramp_error_n":
+            continue
+        assert analyzed[key] == pytest.approx(value, abs=1e-6), key

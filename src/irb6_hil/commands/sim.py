@@ -28,6 +28,9 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     parser.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the paper's figure")
+    parser.add_argument(
+        "--record", type=Path, metavar="DIR", help="also write the run as an MCAP log under DIR"
+    )
     parser.set_defaults(handler=run)
 
 
@@ -44,6 +47,13 @@ def run(args: argparse.Namespace) -> int:
     result: dict[str, Any] = dict(metrics.as_dict())
     if ramp_speed_m_per_s(config) > 0.0:
         result["predicted_ramp_error_n"] = predicted_ramp_error_n(config)
+    if args.record is not None:
+        from irb6_hil.logging_setup import configure_logging
+        from irb6_hil.sim.recording import write_trace_log
+
+        configure_logging("warning")  # the recorder's events to stderr; stdout is the report
+        run_dir = write_trace_log(config, trace, args.record, args.config)
+        print(f"log written to {run_dir}", file=sys.stderr)
     if args.plot is not None:
         from irb6_hil.analysis.paper_figure import draw_paper_figure
 

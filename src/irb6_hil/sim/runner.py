@@ -138,5 +138,19 @@ def run_experiment(config: Irb6Config) -> SimTrace:
 
 
 def experiment_metrics(config: Irb6Config, trace: SimTrace) -> PaperMetrics:
-    """The paper metrics of a simulated run."""
-    return compute_metrics(trace.metrics_input(config.task.force_setpoint_n))
+    """The paper metrics of a simulated run, from the force as a log would store it.
+
+    Rounding the force to the log's resolution first (1 mN) makes ``analyze`` on the run's log
+    (``sim --record``) print exactly these numbers; it changes them by far less than they show.
+    """
+    from irb6_hil.record.codec import quantize
+
+    series = trace.metrics_input(config.task.force_setpoint_n)
+    quantized = MetricsInput(
+        time_s=series.time_s,
+        force_n=quantize("sensor_wrench", series.force_n),
+        force_setpoint_z_n=series.force_setpoint_z_n,
+        phase=series.phase,
+        engaged_z=series.engaged_z,
+    )
+    return compute_metrics(quantized)

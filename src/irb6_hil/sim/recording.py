@@ -1,0 +1,69 @@
+"""Write a simulated run (``irb6-hil sim --record DIR``) as an MCAP log like the daemon's.
+
+The trace goes through the real :class:`~irb6_hil.record.Recorder` with log times from the
+simulated clock, so ``irb6-hil analyze`` reads it like any daemon log and reports the same metrics
+``sim`` printed (both compute them from the force as the log stores it).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from irb6_hil import __version__
+from irb6_hil.config.schema import Irb6Config
+from irb6_hil.record import Recorder, RecordLayout
+from irb6_hil.safety import reasons
+from irb6_hil.sim.runner import SimTrace
+
+QUEUE_MARGIN = 16
+
+
+def write_trace_log(
+    config: Irb6Config, trace: SimTrace, directory: Path, config_path: Path | None = None
+) -> Path:
+    """Record every cycle of ``trace`` under ``directory``; returns the run's log directory."""
+    cycles = trace.time_s.shape[0]
+    # The whole run is handed over at once, faster than real time: size the queue to hold it.
+    queue = max(config.record.queue_cycles, cycles + QUEUE_MARGIN)
+    record_config = config.record.model_copy(
+        update={"directory": str(directory), "queue_cycles": queue}
+    )
+    recorder = Recorder(
+        record_config,
+        RecordLayout(n_motors=5, n_joints=5, clamp_names=reasons.CLAMP_NAMES),
+        rate_hz=config.runtime.rate_hz,
+        resolved_config_json=config.model_dump_json(),
+        config_file=config_path,
+        run_metadata={"software_version": __version__, "source": "irb6-hil sim"},
+    )
+    period_ns = round(1e9 / config.runtime.rate_hz)
+    recorder.open()
+    try:
+        rec = recorder.new_record()
+        for k in range(cycles):
+            rec.cycle_index = k
+            rec.log_time_ns = rec.deadline_ns = k * period_ns
+            rec.sensor_wrench[:3] = trace.force_n[k]
+            rec.sensor_fresh = True
+            rec.tool_position[:] = trace.position_m[k]
+            rec.ctl_e[:] = trace.e_n[k]
+            rec.ctl_em[:] = trace.em_n[k]
+            rec.ctl_f[:] = trace.f_m[k]
+            rec.ctl_kp[:] = trace.kp[k]
+            rec.ctl_kd[:] = trace.kd[k]
+            rec.ctl_xr[:] = trace.xr_m[k]
+            rec.ctl_xc[:] = trace.xc_m[k]
+            rec.ctl_engaged[:] = trace.engaged[k]
+            rec.setpoint_position[:] = trace.path_m[k]
+            rec.setpoint_force[:] = np.where(
+                trace.engaged[k], (0.0, 0.0, config.task.force_setpoint_n), 0.0
+            )
+            rec.supervisor_state = "RUNNING"
+            rec.task_phase = str(trace.phase[k])
+            recorder.record(rec)
+        run_dir = recorder.run_dir
+    finally:
+        recorder.close()
+    return run_dir
