@@ -30,3 +30,9 @@ drivers:
     counter_bits: 24         # encoder counter width (the driver unwraps it)
   jr3:
     filter: 2                # as plant.sensor.lag_cutoff_hz: filter2, 125 Hz (used by jr3-mock)
+
+runtime:
+  # On a laptop: a socket beside the logs, relative to where the daemon starts (the default,
+  # /run/irb6-hil/control.sock, is the robot PC's, which systemd creates). The CLI finds it with
+  # `irb6-hil status --config <this file>` run from the same directory.
+  socket_path: run/irb6-hil.sock

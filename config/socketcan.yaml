@@ -34,3 +34,9 @@ drivers:
       node_id: 16            # force frame 0x190, moment frame 0x290
   peer:
     setpoint_ttl_s: 0.025    # a drive holds zero when no RPDO came for this long
+
+runtime:
+  # On a laptop: a socket beside the logs, relative to where the daemon starts (the default,
+  # /run/irb6-hil/control.sock, is the robot PC's, which systemd creates). The CLI finds it with
+  # `irb6-hil status --config <this file>` run from the same directory.
+  socket_path: run/irb6-hil.sock
