@@ -81,6 +81,9 @@ class Observation:
     trip_reason: str | None = None
     trip_category: int | None = None
     max_cart_speed: float = 0.0
+    speeds: list[float] = field(default_factory=list)
+    down_speeds: list[float] = field(default_factory=list)  # towards the surface (-z)
+    contact: list[bool] = field(default_factory=list)
     motor_peaks: list[float] = field(default_factory=list)
     written: list[np.ndarray] = field(default_factory=list)
     fault_cycle: int | None = None
@@ -122,6 +125,9 @@ def _run(config_dir: Path, tmp_path: Path, case: Case) -> tuple[Observation, Dat
         observation.states.append(record.state)
         speed = float(np.linalg.norm(cycle.ctx.command.cart_velocity))
         observation.max_cart_speed = max(observation.max_cart_speed, speed)
+        observation.speeds.append(speed)
+        observation.down_speeds.append(max(0.0, -float(cycle.ctx.command.cart_velocity[2])))
+        observation.contact.append(bool(cycle.controller.out.contact[2]))
         observation.motor_peaks.append(float(np.max(np.abs(cycle.ctx.command.motor_velocity))))
         if observation.fault_cycle is None and cycle._fault_time_s >= fault_at:
             observation.fault_cycle = index
@@ -182,6 +188,33 @@ def test_fault_reaction(config_dir: Path, tmp_path: Path, case: Case) -> None:
     else:
         assert max(peaks[1:], default=0.0) == 0.0, "category 0 did not remove the command at once"
     assert observation.states[-1] == "FAULT"
+
+
+def test_contact_lost_does_not_chase_the_surface(config_dir: Path, tmp_path: Path) -> None:
+    """The surface drops away 10 mm mid-slide: from the first cycle without contact the tool
+    never moves towards the lost surface faster than the re-approach speed (the slide itself is
+    slowed to it within the acceleration limit), and it trips once it has gone the configured
+    distance without finding the surface again."""
+    case = Case(f"{SLIDING_AT_S}:surface_drop=0.01", "contact_lost", 2, 240)
+    observation, cycle = _run(config_dir, tmp_path, case)
+    safety = cycle.config.safety
+    assert observation.fault_cycle is not None and observation.trip_cycle is not None
+    lost = next(
+        i for i in range(observation.fault_cycle, len(observation.contact))
+        if not observation.contact[i]
+    )  # fmt: skip
+    chasing = observation.down_speeds[lost : observation.trip_cycle]
+    assert chasing, "no cycles between losing contact and the trip"
+    assert max(chasing) <= safety.contact_lost_speed_m_per_s * (1 + 1e-9)
+    # The whole motion is down to the re-approach speed as fast as the acceleration limit allows.
+    ramp = math.ceil(0.1 / (safety.cartesian_accel_limit_m_per_s2 / cycle.config.runtime.rate_hz))
+    settled = observation.speeds[lost + ramp : observation.trip_cycle]
+    assert max(settled) <= safety.contact_lost_speed_m_per_s * (1 + 1e-9)
+    assert observation.trip_reason == "contact_lost"
+    # It trips only after covering the distance: at the speeds it was allowed, that takes at least
+    # distance / (fastest speed seen) seconds.
+    seconds = (observation.trip_cycle - lost) / cycle.config.runtime.rate_hz
+    assert seconds * max(observation.speeds[lost:]) >= safety.contact_lost_distance_m
 
 
 def test_latched_fault_refuses_start_until_reset(config_dir: Path, tmp_path: Path) -> None:
