@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from irb6_hil.commands import add_set_option
+
 
 def register(subparsers: Any) -> None:
     """Add the ``check-config`` subcommand."""
@@ -18,14 +20,7 @@ def register(subparsers: Any) -> None:
         "Exits 1 when the configuration is invalid or unstable.",
     )
     parser.add_argument("file", type=Path, help="configuration YAML file")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY.PATH=VALUE",
-        help="override one value (repeatable)",
-    )
+    add_set_option(parser)
     parser.set_defaults(handler=run)
 
 

@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from irb6_hil.commands import add_set_option
+
 
 def register(subparsers: Any) -> None:
     """Add the ``replay`` subcommand."""
@@ -20,9 +22,7 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument("log", nargs="+", type=Path, metavar="LOG")
     parser.add_argument("--config", type=Path, metavar="OTHER", help="replay with this config")
-    parser.add_argument(
-        "--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE"
-    )
+    add_set_option(parser)
     parser.add_argument("--out", type=Path, metavar="DIR", help="where the replay's log goes")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(handler=run)

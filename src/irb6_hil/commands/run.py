@@ -10,6 +10,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from irb6_hil.commands import add_set_option
 from irb6_hil.errors import ConfigError, Irb6Error
 
 
@@ -29,14 +30,7 @@ def register(subparsers: Any) -> None:
         action="store_true",
         help="stop once the task has finished and print its metrics",
     )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="override a config value, e.g. runtime.rate_hz=250 (repeatable)",
-    )
+    add_set_option(parser)
     parser.add_argument(
         "--fault",
         dest="faults",

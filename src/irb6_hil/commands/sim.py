@@ -8,6 +8,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from irb6_hil.commands import add_set_option
+
 
 def register(subparsers: Any) -> None:
     """Add the ``sim`` subcommand."""
@@ -18,14 +20,7 @@ def register(subparsers: Any) -> None:
         "paper's metrics: impact peak, settling, sliding force error, friction.",
     )
     parser.add_argument("--config", required=True, type=Path, help="configuration YAML file")
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY.PATH=VALUE",
-        help="override one config value for this run (repeatable), validated like the file",
-    )
+    add_set_option(parser)
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     parser.add_argument("--plot", type=Path, metavar="FILE.png", help="draw the paper's figure")
     parser.add_argument(

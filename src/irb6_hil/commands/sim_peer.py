@@ -13,6 +13,8 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from irb6_hil.commands import add_set_option
+
 DEFAULT_CONFIG = Path("config/socketcan.yaml")
 _POLL_S = 0.2  # how often the main thread looks at the stop event
 
@@ -35,14 +37,7 @@ def register(subparsers: Any) -> None:
         default=DEFAULT_CONFIG,
         help=f"configuration (default {DEFAULT_CONFIG})",
     )
-    parser.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="KEY.PATH=VALUE",
-        help="override one value (repeatable)",
-    )
+    add_set_option(parser)
     parser.add_argument(
         "--plant-factory",
         default=None,
