@@ -243,3 +243,18 @@ def test_latched_fault_refuses_start_until_reset(config_dir: Path, tmp_path: Pat
         assert cycle.command("start", {})["state"] == "RUNNING"
     finally:
         cycle.close()
+
+
+def test_stall_writes_the_safe_command_then_resumes(config_dir: Path, tmp_path: Path) -> None:
+    """A 30 ms stall mid-slide (4 slots, longer than the setpoints' time to live): the cycle after
+    it writes zero (the drives already stopped on their own), the task then resumes and ends."""
+    case = Case(f"{SLIDING_AT_S}:stall_cycle=30", None, None, 0)
+    observation, cycle = _run(config_dir, tmp_path, case)
+    assert observation.trip_reason is None and cycle.task_done()
+    assert observation.fault_cycle is not None
+    # written[i] is the setpoint of cycle i + 1 (cycle 0 ran before start and wrote nothing)
+    after_stall = observation.written[observation.fault_cycle]
+    before_stall = observation.written[observation.fault_cycle - 2]
+    assert np.any(before_stall != 0.0)
+    assert np.all(after_stall == 0.0), after_stall
+    assert np.any(observation.written[observation.fault_cycle + 5] != 0.0)
