@@ -53,6 +53,9 @@ class Case:
 
 MATRIX = [
     Case(f"{FAULT_AT_S}:nan_force:z", "non_finite", 1, 1),
+    # just before contact: the controlled stop must not carry the approach into the table
+    Case("0.9+0.05:nan_force:x", "non_finite", 1, 1),
+    Case(f"{SLIDING_AT_S}+0.1:nan_force:y", "non_finite", 1, 1),
     Case(f"{FAULT_AT_S}:freeze_force:z", "sensor_fault", 1, 26),
     Case(f"{FAULT_AT_S}:drop_sensor_sample=10", "sensor_fault", 1, 2),
     Case(
@@ -172,6 +175,10 @@ def test_fault_reaction(config_dir: Path, tmp_path: Path, case: Case) -> None:
         assert cycle.task_done()
         return
     assert observation.trip_reason in (case.trip, *case.also), cycle.supervisor.last_trip
+    # ... and nothing else: a safe stop causes no second trip (a stop ramp pushing on into the
+    # surface would add force_ceiling, for instance)
+    latched = {trip.reason for trip in cycle.supervisor.latched}
+    assert latched <= {case.trip, *case.also}, latched
     if observation.trip_reason == case.trip:
         assert observation.trip_category == case.category
     assert observation.fault_cycle is not None and observation.trip_cycle is not None

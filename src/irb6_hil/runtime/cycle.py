@@ -38,7 +38,14 @@ from irb6_hil.record import CycleRecord, Recorder, RecordLayout
 from irb6_hil.robot.position_loop import PositionLoop
 from irb6_hil.runtime.cycle_api import SlotInfo
 from irb6_hil.runtime.task_metrics import TaskMetricsTrace
-from irb6_hil.safety import SafetyContext, Supervisor, SupervisorState, build_pipeline, reasons
+from irb6_hil.safety import (
+    MotionCommand,
+    SafetyContext,
+    Supervisor,
+    SupervisorState,
+    build_pipeline,
+    reasons,
+)
 from irb6_hil.safety.events import EVENT_STATE, EVENT_TRIP
 from irb6_hil.sensing.estimator import WrenchEstimator
 from irb6_hil.sensing.health import EncoderJumpDetector, StuckChannelDetector
@@ -217,6 +224,8 @@ class DataPathCycle:
                 SafetyTrip(reasons.DRIVER_ERROR, categories.driver_error, self._driver_error)
             )
         command = self.supervisor.guard(self.ctx)
+        if self.supervisor.state is SupervisorState.STOPPING and not command.is_zero():
+            self._shape_stop(command)
         self._apply_drive_power(drivers)
         if drivers.actuator.is_open and self.supervisor.drives_enabled:
             try:
@@ -308,6 +317,32 @@ class DataPathCycle:
         ctx.force_phase = (
             self._task_active and phase in FORCE_PHASES and phase is not Phase.APPROACH
         )
+
+    def _shape_stop(self, command: MotionCommand) -> None:
+        """Make the supervisor's stop ramp safe for contact work (real-time).
+
+        The ramp scales the last command down. Two things about that command are wrong once the
+        controller no longer runs: its motion into the surface on a force axis (approaching, or
+        pressing) would go on for up to the ramp time with nothing to limit the force, so that
+        component is removed; and its joint velocities, held fixed while the arm moves, would bend
+        the tool's path, so the remaining Cartesian velocity is mapped again through the Jacobian
+        of the current pose. The result only ever slows the tool: it cannot exceed what the
+        limits passed.
+        """
+        setpoint = self.task.setpoint
+        velocity = command.cart_velocity
+        for axis in range(3):
+            if setpoint.force_axes[axis]:
+                pressing = math.copysign(1.0, setpoint.force_setpoint[axis])
+                if velocity[axis] * pressing > 0.0:
+                    velocity[axis] = 0.0
+        try:
+            result = self.loop.update(self._joints, self._tool, velocity)
+        except ControlInputError:
+            command.set_zero()
+            return
+        command.joint_velocity[:] = result.joint_velocity_rad_s
+        command.motor_velocity[:] = result.motor_velocity_rad_s
 
     def _apply_drive_power(self, drivers: Drivers) -> None:
         """Follow the supervisor: a stop that removes power disables the drives (category 0/1)."""
