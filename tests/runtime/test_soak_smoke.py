@@ -1,0 +1,41 @@
+"""`make soak` in small: benchmarks/soak.py for 20 s with two injected faults, end to end.
+
+The daemon runs as a real-time subprocess on config/sim.yaml, as in the full soak; only the
+report's bookkeeping is asserted here (the targets are for the 10-minute run).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from benchmarks import soak
+
+SEED = 7  # 5 s nan_force:y (non_finite), 14.2 s drop_tpdo:1 (driver_fault)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(60)
+def test_soak_for_20_s_logs_every_cycle_and_writes_its_report(tmp_path: Path) -> None:
+    """A 20 s soak with two faults starts tasks, resets after the trips, exits 0 on SIGTERM,
+    logs exactly the cycles the daemon ran, attributes the trips to the injected faults and
+    writes its results table."""
+    options = soak.SoakOptions(
+        duration_s=20.0,
+        seed=SEED,
+        mean_interval_s=8.0,
+        results=tmp_path / "results_soak.md",
+    )
+    assert len(soak.soak_schedule(options)) == 2
+    report = soak.run_soak(options)
+    soak.write_results(report, tmp_path / "results_soak.md")
+
+    assert report.exit_code == 0
+    assert report.cycles_run > 20 * 100  # 120 Hz for about 20 s
+    assert report.cycles_logged == report.cycles_run
+    assert report.tally.starts >= 2 and report.tally.resets >= 1
+    assert any(t.verdict == "injected" and t.reason == "non_finite" for t in report.trips)
+    assert report.tally.rss_start_kb and report.tally.rss_end_kb
+    text = (tmp_path / "results_soak.md").read_text()
+    assert f"| {report.cycles_run} / {report.cycles_logged} |" in text
+    assert "Machine (`lscpu | head -3`)" in text
