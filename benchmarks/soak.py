@@ -12,8 +12,9 @@ loader and every trip in it is classified (``classify``):
 * **deadline_miss from host stalls**: a ``deadline_miss`` without such a fault, where the timing
   channel shows skipped slots in the tripping cycle or the ``STALL_LOOKBACK_CYCLES`` before it,
   and either every one of those cycles computed within one period (the loop was ready but not
-  scheduled) or the VM's steal time rose around them (the hypervisor ran something else): a
-  real, expected safety reaction;
+  scheduled; a wait for the GIL on waking would look the same) or the VM's steal time around
+  them covers ``STEAL_SHARE`` of the skipped time (the hypervisor ran something else): a real,
+  expected safety reaction;
 * **unexpected**: anything else (a trip soon after another one is marked as following it).
 
 Two deviations from "the paper task with any fault", both forced by the daemon as it is:
@@ -83,6 +84,7 @@ EARLY_S: Final = 0.05  # log time vs fault time: a cycle apart, plus rounding
 GRACE_S: Final = 3.0  # the slowest defined reaction: contact_lost within 240 cycles (2 s)
 STALL_LOOKBACK_CYCLES: Final = 4  # three late cycles in a row trip, and the one before
 HOST_STALL: Final = "deadline_miss from host stalls"
+STEAL_SHARE: Final = 0.5  # steal time that makes a stall inside a cycle the host's: half of it
 MAX_GROWTH_MB: Final = 1.0
 POLL_S: Final = 0.1
 RSS_EVERY_S: Final = 30.0
@@ -382,7 +384,9 @@ def classify(run: RunLog, schedule: FaultSchedule, tally: Tally, period_s: float
             evidence = (f"{skipped} slots skipped, longest cycle compute {compute_ms:.1f} ms, "
                         f"host steal {stolen:.2f} s")  # fmt: skip
             trip.cause = f"{trip.cause}; {evidence}" if trip.cause else evidence
-            if fault is None and skipped and (compute_ms < period_ms or stolen > 0.0):
+            stalled_s = skipped * period_ms / 1e3
+            host = compute_ms < period_ms or stolen >= STEAL_SHARE * stalled_s
+            if fault is None and skipped and host:
                 trip.verdict = HOST_STALL
         trips.append(trip)
     return trips
@@ -513,8 +517,9 @@ def write_results(report: SoakReport, path: Path) -> None:
         f"- {HOST_STALL}: a deadline_miss without such a fault, with skipped slots in the "
         f"timing channel in the tripping cycle or the {STALL_LOOKBACK_CYCLES} before it and "
         "either every one of them computed within one period (the loop waited, it was not "
-        "scheduled) or the VM's steal time (/proc/stat, 10 ms ticks, sampled every poll) rose "
-        "around them. Anything else is unexpected.",
+        "scheduled; a GIL wait on waking would look the same) or the VM's steal time "
+        f"(/proc/stat, 10 ms ticks, sampled every poll) around them covers {STEAL_SHARE:g} of "
+        "the skipped time. Anything else is unexpected.",
         "- VmRSS of the daemon process (/proc/<pid>/status): when the first task started, when "
         "it ended (warm) and just before SIGTERM (end); the growth is end - warm.",
         "- Deviations, forced by the daemon as it is (see benchmarks/soak.py): the slide is "

@@ -19,7 +19,7 @@ SEED = 7  # 5 s nan_force:y (non_finite), 14.2 s drop_tpdo:1 (driver_fault)
 def test_soak_for_20_s_logs_every_cycle_and_writes_its_report(tmp_path: Path) -> None:
     """A 20 s soak with two faults starts tasks, resets after the trips, exits 0 on SIGTERM,
     logs exactly the cycles the daemon ran, attributes the trips to the injected faults and
-    writes its results table."""
+    writes its results table (keeping a hand-written notes section on rewrite)."""
     options = soak.SoakOptions(
         duration_s=20.0,
         seed=SEED,
@@ -39,3 +39,6 @@ def test_soak_for_20_s_logs_every_cycle_and_writes_its_report(tmp_path: Path) ->
     text = (tmp_path / "results_soak.md").read_text()
     assert f"| {report.cycles_run} / {report.cycles_logged} |" in text
     assert "Machine (`lscpu | head -3`)" in text
+    (tmp_path / "results_soak.md").write_text(text + "## Notes\n\nby hand\n")
+    soak.write_results(report, tmp_path / "results_soak.md")
+    assert (tmp_path / "results_soak.md").read_text().endswith("## Notes\n\nby hand\n")
