@@ -22,6 +22,7 @@ import pytest
 from irb6_hil.config import load_config
 from irb6_hil.drivers.registry import open_drivers
 from tests.drivers.conftest import socketcan_skip_reason
+from tests.paper_checks import assert_paper_flat_run
 
 pytestmark = pytest.mark.socketcan
 REPO = Path(__file__).resolve().parents[2]
@@ -119,12 +120,4 @@ def test_paper_flat_over_socketcan(paper_peer: subprocess.Popen[str], tmp_path: 
         REPO / "config/socketcan.yaml", [f"record.directory={tmp_path}"], check_stability=False
     )
     snapshot = run_task(DataPathCycle(config), config.runtime.rate_hz)
-    assert snapshot["state"] == "IDLE", snapshot["safety"]
-    assert snapshot["safety"]["last_trip"] is None
-    metrics = snapshot["metrics"]
-    assert metrics["task_phase"] == "done"
-    assert abs(metrics["slide_mean_fz_n"] + 40.0) <= 0.5
-    assert metrics["settling_time_s"] <= 2.0
-    assert metrics["impact_peak_n"] <= 60.0
-    predicted = 0.3 * abs(metrics["slide_mean_fz_n"])
-    assert abs(metrics["friction_y_mean_n"] - predicted) <= 0.1 * predicted
+    assert_paper_flat_run(snapshot)

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from tests.paper_checks import assert_paper_flat_run
 
 from irb6_hil.config import load_config
 from irb6_hil.runtime.cycle import DataPathCycle
@@ -39,13 +40,5 @@ def run_paper_flat(config_dir: Path, tmp_path: Path, overrides: list[str]) -> di
 def test_paper_flat_over_backend(config_dir: Path, tmp_path: Path, backend: str) -> None:
     """The task completes with no trip and meets issue 2's numbers over this backend."""
     snapshot = run_paper_flat(config_dir, tmp_path, BACKENDS[backend])
-    assert snapshot["state"] == "IDLE", snapshot["safety"]
-    assert snapshot["safety"]["last_trip"] is None
-    metrics = snapshot["metrics"]
-    assert metrics["task_phase"] == "done"
-    assert abs(metrics["slide_mean_fz_n"] + 40.0) <= 0.5
-    assert metrics["settling_time_s"] <= 2.0
-    assert metrics["impact_peak_n"] <= 60.0
-    predicted = 0.3 * abs(metrics["slide_mean_fz_n"])
-    assert abs(metrics["friction_y_mean_n"] - predicted) <= 0.1 * predicted
+    assert_paper_flat_run(snapshot)
     assert snapshot["recorder"]["cycles_lost"] == 0

@@ -424,7 +424,7 @@ class DataPathCycle:
         np.matmul(self._jac_buf[:3], self._joint_velocity, out=self._tool_velocity)
         rec.tool_position[:] = self._tool
         rec.tool_velocity[:] = self._tool_velocity
-        # Replay inputs, bit-exact: the float64 values the data path consumed, as int64 bits.
+        # Replay inputs, bit-exact: the float64 values the data path consumed, as int32 halves.
         rec.in_wrench_bits[:] = np.asarray(sample.wrench, dtype=np.float64).view(np.int32)
         rec.in_motor_position_bits[:] = np.asarray(motors.position_rad, np.float64).view(np.int32)
         self._period_buf[0] = slot.period_s
