@@ -15,6 +15,13 @@ follows the path without the lag B/K that eq (3) alone would add to a moving ref
 
 Axes without a force setpoint stay in compliant motion: fR = 0, xR = path, and the filter yields
 to whatever force acts (eq 3 with E = -F).
+
+Implementation: the class owns the state as stacked (rows, axes) arrays and does everything that
+can be decided at construction (discretisations for each step length, gains, bounds); the
+per-cycle arithmetic is one compiled kernel, :func:`irb6_hil.control.kernels.controller_step`
+(numba, see irb6_hil.jit). The kernels are compiled, or loaded from numba's on-disk cache, when
+the first controller of a process is built, never on the first cycle: a cold compile takes a few
+seconds once per install, a cached load a fraction of a second.
 """
 
 from __future__ import annotations
@@ -25,14 +32,14 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from irb6_hil.control.adaptation import KD, KP, Adaptation, F
+from irb6_hil.control import kernels as k
+from irb6_hil.control.adaptation import adaptation_tables
 from irb6_hil.control.config import ControllerConfig
-from irb6_hil.control.contact import ContactDetector
 from irb6_hil.control.gains import AdaptiveGains, resolve_gains
-from irb6_hil.control.impedance import ImpedanceFilter
-from irb6_hil.control.reference_model import ReferenceModel
+from irb6_hil.control.impedance import impedance_coefficients
+from irb6_hil.control.reference_model import reference_step_matrix
 from irb6_hil.errors import ControlInputError
-from irb6_hil.sensing.filters import FilteredDerivative, LowPass
+from irb6_hil.sensing.filters import lag_coefficient
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -90,64 +97,86 @@ class AdaptiveImpedanceController:
         self.config = config
         self.dt_s = dt_s
         self.gains: AdaptiveGains = resolve_gains(config)
-        self._wp = self.gains.wp
-        filt = config.force_filter
-        self._lowpass = LowPass(filt.cutoff_hz, dt_s, 3)
-        self._derivative = FilteredDerivative(filt.derivative_cutoff_hz, dt_s, 3)
-        self._contact = ContactDetector(config.contact)
-        self._filter = ImpedanceFilter(config.impedance, dt_s)
-        self._reference = ReferenceModel(config.reference_model, dt_s)
-        self._adaptation = Adaptation(self.gains, config.adaptation.bounds)
+        self._x = np.zeros((k.STATE_ROWS, 3))
+        self._flags = np.zeros((k.FLAG_ROWS, 3), dtype=np.bool_)
+        self._below = np.zeros(3, dtype=np.int64)
+        tables = adaptation_tables(self.gains, config.adaptation.bounds)
+        self._x[k.BASE : k.BASE + 3] = tables.base
+        self._x[k.LO : k.LO + 3] = tables.lo
+        self._x[k.HI : k.HI + 3] = tables.hi
+        self._tables = tables
+        self._constants: dict[int, FloatArray] = {}
         self._periods = 1
-        self._frozen_path = np.zeros(3)  # f(0) of each engaged axis
-        self._engaged_mask = np.zeros(3)  # engaged as 1.0 / 0.0, for masking by multiplication
-        adaptation = self._adaptation
+        self._c = self._constants_for(1)
+        self._step_dt_s = dt_s  # the step length self._c was chosen for
+        x, flags = self._x, self._flags
         self.out = ControlOutput(
-            xc=np.zeros(3),
-            xc_dot=np.zeros(3),
-            xr=np.zeros(3),
-            force=self._lowpass.value,
-            e=adaptation.signals[1],
-            e_dot=adaptation.signals[2],
-            em=np.zeros(3),
-            em_dot=np.zeros(3),
-            q=np.zeros(3),
-            f=adaptation.params[F],
-            kp=adaptation.params[KP],
-            kd=adaptation.params[KD],
-            contact=np.zeros(3, dtype=bool),
-            engaged=np.zeros(3, dtype=bool),
-            at_bound=adaptation.at_bound,
-            f_at_bound=adaptation.f_at_bound,
+            xc=x[k.XC],
+            xc_dot=x[k.XC_DOT],
+            xr=x[k.XR],
+            force=x[k.FORCE],
+            e=x[k.E],
+            e_dot=x[k.E_DOT],
+            em=x[k.EM],
+            em_dot=x[k.EM_DOT],
+            q=x[k.Q],
+            f=x[k.PARAMS],
+            kp=x[k.PARAMS + 1],
+            kd=x[k.PARAMS + 2],
+            contact=flags[k.CONTACT],
+            engaged=flags[k.ENGAGED],
+            at_bound=flags[k.AT_BOUND],
+            f_at_bound=flags[k.F_AT_BOUND],
         )
+        self._warm_up()
         self.reset()
+
+    def _constants_for(self, periods: int) -> FloatArray:
+        """The kernel's constants for a step of ``periods`` nominal periods (cached)."""
+        cached = self._constants.get(periods)
+        if cached is not None:
+            return cached
+        config, tables, step_s = self.config, self._tables, periods * self.dt_s
+        c = np.zeros((k.CONSTANT_ROWS, 3))
+        c[k.GAIN_INT : k.GAIN_INT + 3] = tables.gain_int
+        c[k.GAIN_PROP : k.GAIN_PROP + 3] = tables.gain_prop
+        c[k.IMPEDANCE : k.IMPEDANCE + 8] = impedance_coefficients(config.impedance, step_s)
+        matrix = reference_step_matrix(config.reference_model, step_s)
+        c[k.REFERENCE : k.REFERENCE + 4] = matrix.reshape(4, 1)
+        # The force filters keep their nominal gains after skipped slots (as they always have).
+        c[k.ALPHA_FORCE] = lag_coefficient(config.force_filter.cutoff_hz, self.dt_s)
+        c[k.ALPHA_RATE] = lag_coefficient(config.force_filter.derivative_cutoff_hz, self.dt_s)
+        c[k.RATE_DT] = self.dt_s
+        c[k.WP] = self.gains.wp
+        c[k.CONTACT_ON] = config.contact.on_threshold_n
+        c[k.CONTACT_OFF] = config.contact.off_threshold_n
+        c[k.OFF_CYCLES] = config.contact.off_cycles
+        c[k.F_OFFSET] = config.adaptation.bounds.f_offset_m
+        self._constants[periods] = c
+        return c
+
+    def _warm_up(self) -> None:
+        """Compile (or load from the cache) the kernels now, on throwaway copies of the state."""
+        x, flags, below = self._x.copy(), self._flags.copy(), self._below.copy()
+        zeros = np.zeros(3)
+        axes = np.ones(3, dtype=np.bool_)
+        k.controller_reset(x, flags, below, self._c, zeros)
+        for adapt in (True, False):
+            k.controller_step(x, flags, below, self._c, zeros, zeros, zeros, axes, zeros,
+                              self.dt_s, adapt)  # fmt: skip
 
     def reset(self, position: FloatArray | None = None) -> None:
         """Return to free space at ``position`` (or the origin): nothing engaged, no adaptation."""
         start = np.zeros(3) if position is None else np.asarray(position, dtype=np.float64)
-        out = self.out
-        self._filter.reset()
-        self._reference.state[:] = 0.0
-        self._adaptation.engage(np.ones(3, dtype=bool), start)
-        self._contact.reset()
-        self._lowpass.unprime()
-        self._derivative.unprime()
-        for array in (out.e, out.e_dot, out.em, out.em_dot, out.q, out.xc_dot):
-            array[:] = 0.0
-        out.xc[:] = start
-        out.xr[:] = start
-        out.engaged[:] = False
-        out.contact[:] = False
-        self._engaged_mask[:] = 0.0
-        self._frozen_path[:] = start
+        k.controller_reset(self._x, self._flags, self._below, self._c, start)
 
     def _select_step(self, dt_s: float) -> None:
         """Exact discretisation for a step of a whole number of nominal periods (skipped slots)."""
+        self._step_dt_s = dt_s
         periods = max(1, round(dt_s / self.dt_s))
         if periods != self._periods:
             self._periods = periods
-            self._filter.select_step(periods)
-            self._reference.select_step(periods)
+            self._c = self._constants_for(periods)
 
     def update(
         self,
@@ -156,71 +185,31 @@ class AdaptiveImpedanceController:
         dt_s: float,
         adapt: bool = True,
     ) -> ControlOutput:
-        """One control cycle. Real-time: fixed-size array arithmetic only.
+        """One control cycle. Real-time: one compiled kernel over preallocated arrays.
 
         ``force`` is the measured force (x, y, z) the tool exerts on the environment, base frame.
         ``adapt`` False freezes the adaptive parameters (anti-windup, or outside a force phase).
-        Raises ControlInputError on a non-finite input, before any state changes.
+        Raises ControlInputError on a non-finite input, before any state changes. The arrays are
+        those of :class:`ControlSetpoint`: contiguous float64 (3,), force_axes bool (3,); others
+        would make numba compile another variant of the kernel here, on the loop thread.
         """
         if not (_all_finite(force) and _all_finite(setpoint.path_position)):
             raise ControlInputError(f"non-finite controller input: force={force.tolist()}")
         if not (_all_finite(setpoint.path_velocity) and math.isfinite(dt_s) and dt_s > 0.0):
             raise ControlInputError("non-finite path velocity or period")
-        self._select_step(dt_s)
-        out = self.out
-        filtered = self._lowpass.update(force)
-        rate = self._derivative.update(filtered)
-
-        force_axes = setpoint.force_axes
-        contact = self._contact.update(filtered, force_axes)
-        out.contact[:] = contact
-        engaged = out.engaged
-        newly_engaged = force_axes & contact & ~engaged
-        released = engaged & ~force_axes
-        if True in released.tolist():
-            self._release(released, setpoint)
-        engaged &= force_axes  # a task that releases force mode disengages the axis
-        engaged |= newly_engaged
-        mask = self._engaged_mask
-        mask[:] = engaged
-
-        # Force error (eq 5); axes that are not engaged track zero force (compliant motion).
-        np.subtract(setpoint.force_setpoint * mask, filtered, out=out.e)
-        np.negative(rate, out=out.e_dot)
-
-        reference = self._reference.step()
-        if True in newly_engaged.tolist():
-            self._engage(newly_engaged, setpoint)
-        np.multiply(reference[0], mask, out=out.em)
-        np.multiply(reference[1], mask, out=out.em_dot)
-        # q = wp (e - em) + (e' - em'), eq (15); zero where not engaged.
-        q = self._wp * (out.e - out.em) + (out.e_dot - out.em_dot)
-        np.multiply(q, mask, out=out.q)
-        if adapt and True in engaged.tolist():
-            self._adaptation.step(out.q, engaged, dt_s)
-        else:
-            out.at_bound[:] = False
-            out.f_at_bound[:] = False
-
-        # On engaged axes the path is frozen at f(0); elsewhere it is the task's path.
-        free = 1.0 - mask
-        path = setpoint.path_position * free + self._frozen_path * mask
-        # Basic loop (eq 9) on engaged axes; elsewhere the reference is the path itself.
-        basic = out.f + out.kp * out.e + out.kd * out.e_dot
-        np.add(path, (basic - path) * mask, out=out.xr)
-        state = self._filter.step(out.e, out.xr - path)
-        np.add(path, state[0], out=out.xc)
-        np.add(setpoint.path_velocity * free, state[1], out=out.xc_dot)
-        return out
-
-    def _release(self, axes: BoolArray, setpoint: ControlSetpoint) -> None:
-        """Force control ends on ``axes``: re-base the filter on the new path, xC continuous."""
-        state = self._filter.state
-        state[0, axes] = self.out.xc[axes] - setpoint.path_position[axes]
-        state[1, axes] = self.out.xc_dot[axes] - setpoint.path_velocity[axes]
-
-    def _engage(self, axes: BoolArray, setpoint: ControlSetpoint) -> None:
-        """First contact on ``axes``: freeze f(0), start the reference model and the integrals."""
-        self._frozen_path[axes] = setpoint.path_position[axes]
-        self._adaptation.engage(axes, setpoint.path_position)
-        self._reference.start(axes, self.out.e)
+        if dt_s != self._step_dt_s:
+            self._select_step(dt_s)
+        k.controller_step(
+            self._x,
+            self._flags,
+            self._below,
+            self._c,
+            force,
+            setpoint.path_position,
+            setpoint.path_velocity,
+            setpoint.force_axes,
+            setpoint.force_setpoint,
+            float(dt_s),
+            bool(adapt),
+        )
+        return self.out

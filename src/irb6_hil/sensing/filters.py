@@ -1,7 +1,8 @@
 """Small vectorised filters for the force pipeline: a first-order low-pass, a filtered derivative.
 
 Both are discretised exactly for a first-order lag at the loop period (alpha = 1 - exp(-2 pi fc T)),
-which stays stable at any cut-off, unlike forward Euler.
+which stays stable at any cut-off, unlike forward Euler. The per-sample steps are the compiled
+kernels the controller runs (:mod:`irb6_hil.control.kernels`), so there is one implementation.
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ import math
 
 import numpy as np
 import numpy.typing as npt
+
+from irb6_hil.control.kernels import derivative_update, lowpass_update
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -43,7 +46,7 @@ class LowPass:
             self.reset(sample)
             return self.value
         alpha = self.alpha if dt_s is None else lag_coefficient(self.cutoff_hz, dt_s)
-        self.value += alpha * (sample - self.value)
+        lowpass_update(self.value, sample, alpha)
         return self.value
 
 
@@ -75,7 +78,5 @@ class FilteredDerivative:
             return self.value
         dt = self.dt_s if dt_s is None else dt_s
         alpha = self.alpha if dt_s is None else lag_coefficient(self.cutoff_hz, dt_s)
-        raw = (signal - self._previous) / dt
-        self._previous[:] = signal
-        self.value += alpha * (raw - self.value)
+        derivative_update(self.value, self._previous, signal, alpha, dt)
         return self.value

@@ -1,7 +1,8 @@
 """The Cartesian simulator: per-axis servo, the environment and the force sensor.
 
 Each cycle the plant is read (true force from the tool's position and velocity, then the sensor
-model), the controller computes xC, and ``step`` moves the tool for one period.
+model), the controller computes xC, and ``step`` moves the tool for one period. Environment,
+sensor and servo each run as one compiled kernel per cycle (irb6_hil.jit).
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ class CartesianPlant:
         start = np.asarray(start_position_m, dtype=np.float64)
         self._lag = LagServo(config.servo, dt_s, start)
         self._position_servo = IdealPositionServo(dt_s, start)
+        self._true_force = np.zeros(3)
+        self._measured = np.zeros(3)
 
     @property
     def position(self) -> FloatArray:
@@ -49,21 +52,20 @@ class CartesianPlant:
         return self._position_servo.velocity if self._ideal else self._lag.velocity
 
     def true_force(self) -> FloatArray:
-        """Force the tool exerts on the environment now (N)."""
-        return self.environment.force(self.position, self.velocity)
+        """Force the tool exerts on the environment now (N); overwritten at the next call."""
+        self.environment.force_into(self.position, self.velocity, self._true_force)
+        return self._true_force
 
     def measure_force(self, true_force: FloatArray) -> FloatArray:
-        """One sample of the force sensor (lag, noise, quantisation) of this cycle's true force."""
-        return self.sensor.measure(true_force)
-
-    def velocity_command(self, xc: FloatArray, xc_dot: FloatArray) -> FloatArray:
-        """The world-coordinate position loop: xC' + Kx (xC - x)."""
-        return xc_dot + self._gain * (xc - self.position)
+        """One sample of the force sensor (lag, noise, quantisation) of this cycle's true force;
+        the array is overwritten at the next call."""
+        self.sensor.measure_into(true_force, self._measured)
+        return self._measured
 
     def step(self, xc: FloatArray, xc_dot: FloatArray) -> None:
         """Move the tool for one period towards the commanded position and velocity."""
         if self._ideal:
             self._position_servo.step_to(xc)
         else:
-            self._lag.step(self.velocity_command(xc, xc_dot))
+            self._lag.track(xc, xc_dot, self._gain)
         self.time_s += self.dt_s

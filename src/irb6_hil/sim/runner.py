@@ -15,6 +15,7 @@ import numpy.typing as npt
 from irb6_hil.analysis.metrics import MetricsInput, PaperMetrics, compute_metrics
 from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController
+from irb6_hil.jit import njit
 from irb6_hil.sim.cartesian_plant import CartesianPlant
 from irb6_hil.sim.joint_chain import JointChainPlant
 from irb6_hil.task.runner import Phase, TaskRunner
@@ -63,31 +64,75 @@ def expected_duration_s(config: Irb6Config) -> float:
     return approach + task.settle_s + slide + retract + TAIL_S + 1.0
 
 
-def _allocate(cycles: int) -> SimTrace:
-    def triple() -> FloatArray:
-        return np.zeros((cycles, 3))
+# Columns of the trace buffer, one row per cycle; (n,) fields take one column, (n, 3) fields three.
+_TIME, _POSITION, _FORCE_TRUE, _FORCE, _XC, _XR, _PATH, _E, _EM, _F, _KP, _KD = (
+    0,
+    1,
+    4,
+    7,
+    10,
+    13,
+    16,
+    19,
+    22,
+    25,
+    28,
+    31,
+)
+_WIDTH = 34
+
+
+@njit
+def _record(  # noqa: PLR0917 (a kernel: positional on the hot path)
+    buffer: FloatArray,
+    engaged_buffer: npt.NDArray[np.bool_],
+    cycle: int,
+    time_s: float,
+    signals: tuple[FloatArray, ...],
+    engaged: npt.NDArray[np.bool_],
+) -> None:
+    """Write one cycle's row: the time, then three columns per signal, in the buffer's order."""
+    row = buffer[cycle]
+    row[_TIME] = time_s
+    column = _POSITION
+    for signal in signals:
+        for axis in range(3):
+            row[column + axis] = signal[axis]
+        column += 3
+    for axis in range(3):
+        engaged_buffer[cycle, axis] = engaged[axis]
+
+
+def _trace_from(
+    buffer: FloatArray, engaged: npt.NDArray[np.bool_], phase: npt.NDArray[np.str_]
+) -> SimTrace:
+    def columns(start: int) -> FloatArray:
+        return np.ascontiguousarray(buffer[:, start : start + 3])
 
     return SimTrace(
-        time_s=np.zeros(cycles),
-        position_m=triple(),
-        force_true_n=triple(),
-        force_n=triple(),
-        xc_m=triple(),
-        xr_m=triple(),
-        path_m=triple(),
-        e_n=triple(),
-        em_n=triple(),
-        f_m=triple(),
-        kp=triple(),
-        kd=triple(),
-        engaged=np.zeros((cycles, 3), dtype=bool),
-        phase=np.full(cycles, Phase.IDLE.value, dtype="<U8"),
+        time_s=buffer[:, _TIME].copy(),
+        position_m=columns(_POSITION),
+        force_true_n=columns(_FORCE_TRUE),
+        force_n=columns(_FORCE),
+        xc_m=columns(_XC),
+        xr_m=columns(_XR),
+        path_m=columns(_PATH),
+        e_n=columns(_E),
+        em_n=columns(_EM),
+        f_m=columns(_F),
+        kp=columns(_KP),
+        kd=columns(_KD),
+        engaged=engaged.copy(),
+        phase=phase,
     )
 
 
-def _truncate(trace: SimTrace, cycles: int) -> SimTrace:
-    fields = {name: getattr(trace, name)[:cycles] for name in SimTrace.__slots__}
-    return SimTrace(**fields)
+def _phases(changes: list[tuple[int, Phase]], cycles: int) -> npt.NDArray[np.str_]:
+    """The phase of every cycle from the cycles at which it changed."""
+    phase = np.full(cycles, Phase.IDLE.value, dtype="<U8")
+    for start, value in changes:
+        phase[start:] = value.value
+    return phase
 
 
 def run_experiment(config: Irb6Config) -> SimTrace:
@@ -106,35 +151,31 @@ def run_experiment(config: Irb6Config) -> SimTrace:
     task = TaskRunner(config.task)
     task.start(0.0, start)
     max_cycles = math.ceil(expected_duration_s(config) / dt)
-    trace = _allocate(max_cycles)
+    buffer = np.zeros((max_cycles, _WIDTH))
+    engaged = np.zeros((max_cycles, 3), dtype=np.bool_)
+    changes: list[tuple[int, Phase]] = []
+    phase = Phase.IDLE
     tail_cycles = round(TAIL_S / dt)
     end_cycle = max_cycles
     cycle = 0
+    out = controller.out
     while cycle < end_cycle:
         time_s = cycle * dt
         force_true = plant.true_force()
         force = plant.measure_force(force_true)
-        setpoint = task.update(time_s, controller.out.engaged, controller.out.xc)
-        out = controller.update(force, setpoint, dt)
-        trace.time_s[cycle] = time_s
-        trace.position_m[cycle] = plant.position
-        trace.force_true_n[cycle] = force_true
-        trace.force_n[cycle] = force
-        trace.xc_m[cycle] = out.xc
-        trace.xr_m[cycle] = out.xr
-        trace.path_m[cycle] = setpoint.path_position
-        trace.e_n[cycle] = out.e
-        trace.em_n[cycle] = out.em
-        trace.f_m[cycle] = out.f
-        trace.kp[cycle] = out.kp
-        trace.kd[cycle] = out.kd
-        trace.engaged[cycle] = out.engaged
-        trace.phase[cycle] = task.phase.value
+        setpoint = task.update(time_s, out.engaged, out.xc)
+        controller.update(force, setpoint, dt)
+        signals = (plant.position, force_true, force, out.xc, out.xr, setpoint.path_position,
+                   out.e, out.em, out.f, out.kp, out.kd)  # fmt: skip
+        _record(buffer, engaged, cycle, time_s, signals, out.engaged)
+        if task.phase is not phase:
+            phase = task.phase
+            changes.append((cycle, phase))
         plant.step(out.xc, out.xc_dot)
         cycle += 1
-        if task.finished and end_cycle == max_cycles:
+        if end_cycle == max_cycles and task.finished:
             end_cycle = min(max_cycles, cycle + tail_cycles)
-    return _truncate(trace, cycle)
+    return _trace_from(buffer[:cycle], engaged[:cycle], _phases(changes, cycle))
 
 
 def experiment_metrics(config: Irb6Config, trace: SimTrace) -> PaperMetrics:
