@@ -1,7 +1,9 @@
 """The few per-cycle series a task's metrics need, kept in memory while the task runs.
 
 Preallocated for the longest the task can take; when the task ends the daemon computes the same
-metrics ``irb6-hil sim`` prints (``analysis.metrics``) and puts them in its status.
+metrics ``irb6-hil sim`` prints (``analysis.metrics``) and puts them in its status. The move to
+the start position is not part of the experiment: its cycles are not kept, and the kept cycles'
+times count from its end, as ``irb6-hil sim``'s count from the approach.
 """
 
 from __future__ import annotations
@@ -10,8 +12,10 @@ import numpy as np
 import numpy.typing as npt
 
 from irb6_hil.analysis.metrics import MetricsInput, PaperMetrics, compute_metrics
+from irb6_hil.task.runner import Phase
 
 FloatArray = npt.NDArray[np.float64]
+MOVE_PHASE = Phase.MOVE.value
 
 
 class TaskMetricsTrace:
@@ -24,17 +28,22 @@ class TaskMetricsTrace:
         self.phase = np.full(capacity, "", dtype="<U8")
         self.engaged_z = np.zeros(capacity, dtype=bool)
         self.count = 0
+        self._time_base_s = 0.0  # the last move cycle's time
 
     def clear(self) -> None:
         """Forget the previous task."""
         self.count = 0
+        self._time_base_s = 0.0
 
     def append(self, time_s: float, force_n: FloatArray, phase: str, engaged_z: bool) -> None:
-        """One cycle (per cycle; cycles past the capacity are not kept)."""
+        """One cycle (per cycle; move cycles and cycles past the capacity are not kept)."""
+        if phase == MOVE_PHASE:
+            self._time_base_s = time_s
+            return
         index = self.count
         if index >= self.capacity:
             return
-        self.time_s[index] = time_s
+        self.time_s[index] = time_s - self._time_base_s
         self.force_n[index] = force_n
         self.phase[index] = phase
         self.engaged_z[index] = engaged_z

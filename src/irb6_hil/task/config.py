@@ -10,13 +10,29 @@ Triple = tuple[float, float, float]
 
 
 class TaskConfig(Section):
-    """Approach along -z until contact, settle, slide along +y, retract.
+    """Move to the start position, approach along -z until contact, settle, slide along +y,
+    retract.
 
     Positions are the tool position in the base frame. The force setpoint acts on z only; x and
     y stay in compliant motion (the impedance follows the path and yields to forces).
     """
 
     start_position_m: Triple = (0.75, -0.15, 0.72)
+    move_speed_m_per_s: float = Field(
+        default=0.050,
+        gt=0.0,
+        le=0.25,
+        description="free-space move to start_position_m first; at most the 250 mm/s reduced speed",
+    )
+    move_ramp_s: float = Field(
+        default=0.5, gt=0.0, le=5.0, description="speed ramp at both ends of each move segment"
+    )
+    move_tolerance_m: float = Field(
+        default=0.001,
+        gt=0.0,
+        le=0.05,
+        description="no move when the tool is this close to start_position_m (straight line)",
+    )
     force_setpoint_n: float = Field(default=-40.0, lt=0.0, description="fR,z; pushing down is < 0")
     approach_speed_m_per_s: float = Field(default=0.020, gt=0.0, le=0.25)
     approach_max_distance_m: float = Field(
