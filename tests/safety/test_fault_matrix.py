@@ -62,6 +62,7 @@ MATRIX = [
         f"{FAULT_AT_S}:drop_sensor_sample=10", "sensor_stale", 1, 3, tuple(JR3), ("sensor_fault",)
     ),
     Case(f"{FAULT_AT_S}:drive_fault:1", "driver_fault", 0, 2),
+    Case(f"{FAULT_AT_S}+0.2:drive_fault:3", "driver_fault", 0, 2),  # the cause ends, still latched
     Case(f"{FAULT_AT_S}+0.04:drop_tpdo:2", "driver_fault", 0, 5),
     Case(f"{FAULT_AT_S}:encoder_glitch:2=4000", "driver_error", 0, 2),
     Case(f"{FAULT_AT_S}:stall_cycle=200", "deadline_miss", 1, 1),

@@ -1,4 +1,5 @@
-"""`irb6-hil status|start|stop|reset|tare`: talk to a running daemon over its control socket."""
+"""`irb6-hil status|start|stop|reset|recover|tare`: talk to a running daemon over its control
+socket."""
 
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ _HELP = {
     "start": "start the configured task, or the task in TASK (a YAML file)",
     "stop": "controlled stop of the running task",
     "reset": "clear a latched fault once its cause is gone",
+    "recover": "after a force trip that leaves the tool pressed in: back it off slowly until the"
+    " force is relieved (then reset)",
     "tare": "zero the force/torque sensor",
 }
 SOCKET_ENV = "IRB6_HIL_SOCKET"

@@ -23,7 +23,7 @@ enforce the same limit there too, so a loop that stops calling the driver at all
 zero.
 
 A faulted or disabled actuator sends zero whatever it is asked to write, until ``enable()``
-succeeds.
+succeeds. ``reset_faults()`` clears latched faults without enabling (the daemon's ``reset``).
 """
 
 from __future__ import annotations
@@ -214,8 +214,8 @@ class ForceSensor(_Lifecycle):
 
 class Actuator(_Lifecycle):
     """Actuation role: motor feedback in, motor velocity setpoints out. Backends override ``_read``,
-    ``_write``, ``_expire``, ``_enable``, ``_disable``, ``_quick_stop`` (and
-    ``_open``/``_close``)."""
+    ``_write``, ``_expire``, ``_enable``, ``_disable``, ``_quick_stop`` (and ``_open``/``_close``,
+    ``_reset_faults`` for drives that latch faults themselves)."""
 
     def __init__(self, n_axes: int, clock_ns: ClockNs | None = None) -> None:
         super().__init__(clock_ns)
@@ -307,6 +307,17 @@ class Actuator(_Lifecycle):
             raise
         self._power = DriveState.ENABLED
 
+    def reset_faults(self) -> None:
+        """Fault reset (CiA 402 controlword bit 7): clear the latched faults whose cause is gone;
+        the drives stay disabled until ``enable()``. May block, bounded.
+
+        Raises a DriverError subclass naming the cause if one persists (the faults stay latched).
+        """
+        self._require_open()
+        self._reset_faults()
+        with self._lock:
+            self._faults, self._reason = ActuatorFault.NONE, ""
+
     def disable(self) -> None:
         """Remove power from the motors (IEC 60204-1 stop category 0 at the drive). Never raises."""
         if self.is_open:
@@ -366,6 +377,10 @@ class Actuator(_Lifecycle):
 
     def _enable(self) -> None:
         raise NotImplementedError
+
+    def _reset_faults(self) -> None:
+        """The drives' own fault reset; raise DriverError while a cause persists. The default:
+        nothing beyond the latched flags the base class keeps."""
 
     def _disable(self) -> None:
         raise NotImplementedError

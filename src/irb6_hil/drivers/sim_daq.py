@@ -17,7 +17,9 @@ outputs zero; the clock of both drivers is the simulated time. Call ``actuator.r
 ``force_sensor.read()`` in a cycle so that both see the same step.
 
 Fault hooks (for the fault schedule): stuck channel, noise burst, dropped sample, non-finite values
-on the sensor; amplifier fault and encoder glitch on the actuator.
+on the sensor; amplifier fault and encoder glitch on the actuator. An amplifier fault behaves like
+a CiA 402 drive's: it latches, a fault reset (``reset_faults``, or ``enable``) is refused while its
+cause lasts and clears it after.
 """
 
 from __future__ import annotations
@@ -227,7 +229,8 @@ class SimDaqActuator(Actuator):
         self._counter_last = np.zeros(n_axes, dtype=np.int64)
         self._position_counts = np.zeros(n_axes, dtype=np.int64)
         self._glitch = np.zeros(n_axes, dtype=np.int64)
-        self._amplifier_fault: dict[int, str] = {}
+        self._amplifier_fault: dict[int, str] = {}  # latched in the amplifier until fault reset
+        self._amplifier_cause: dict[int, str] = {}  # the condition behind it, while it lasts
         self._feedback_dropped: set[int] = set()
         self._missing = np.zeros(n_axes, dtype=np.int64)
         self.dac_saturations = 0
@@ -305,10 +308,15 @@ class SimDaqActuator(Actuator):
     def _expire(self) -> None:
         self._output = np.zeros(self.n_axes)
 
-    def _enable(self) -> None:
-        if self._amplifier_fault:
-            axes = ", ".join(str(axis + 1) for axis in sorted(self._amplifier_fault))
+    def _reset_faults(self) -> None:
+        """The amplifiers' fault reset: refused while a cause lasts, else the latch clears."""
+        if self._amplifier_cause:
+            axes = ", ".join(str(axis + 1) for axis in sorted(self._amplifier_cause))
             raise DriverIOError(f"sim-daq: amplifier fault persists on axis {axes}")
+        self._amplifier_fault.clear()
+
+    def _enable(self) -> None:
+        self._reset_faults()  # like a CiA 402 drive: fault reset first, then enable
 
     def _disable(self) -> None:
         self._output = np.zeros(self.n_axes)
@@ -318,15 +326,18 @@ class SimDaqActuator(Actuator):
 
     # Fault hooks.
     def inject_drive_fault(self, axis: int, reason: str = "amplifier fault") -> None:
-        """The amplifier of ``axis`` (0-based) reports a fault and stops driving its motor."""
+        """The amplifier of ``axis`` (0-based) reports a fault and stops driving its motor; the
+        fault stays latched until a fault reset after ``clear_drive_fault``."""
+        self._amplifier_cause[axis] = reason
         self._amplifier_fault[axis] = reason
 
     def clear_drive_fault(self, axis: int | None = None) -> None:
-        """Remove the injected amplifier fault of ``axis`` (all when None)."""
+        """The cause of ``axis``'s amplifier fault (every axis when None) is gone: a fault reset
+        (``reset_faults``, ``enable``) now clears the latched fault."""
         if axis is None:
-            self._amplifier_fault.clear()
+            self._amplifier_cause.clear()
         else:
-            self._amplifier_fault.pop(axis, None)
+            self._amplifier_cause.pop(axis, None)
 
     def inject_encoder_glitch(self, axis: int, counts: int) -> None:
         """The counter of ``axis`` gains ``counts`` spurious counts (a lasting position error)."""
@@ -338,8 +349,11 @@ class SimDaqActuator(Actuator):
         """Start (``on``) or end a scheduled fault (irb6_hil.sim.faults kinds); False if unknown."""
         axes = range(self.n_axes) if axis is None else (axis,)
         for index in axes:
-            if kind == "drive_fault" and on:
-                self.inject_drive_fault(index, "amplifier fault (scheduled)")
+            if kind == "drive_fault":
+                if on:
+                    self.inject_drive_fault(index, "amplifier fault (scheduled)")
+                else:
+                    self.clear_drive_fault(index)
             elif kind == "encoder_glitch" and on:
                 self.inject_encoder_glitch(index, int(value or 0))
             elif kind == "drop_tpdo":

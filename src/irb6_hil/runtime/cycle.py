@@ -11,8 +11,8 @@ Every cycle runs the stages in the order DESIGN.md fixes, and only here are they
     write     actuator.write(motor velocities, time to live)
     record    the cycle into the MCAP recorder's ring (its own thread writes the file)
 
-Commands from the control socket (start, stop, reset, tare) arrive between cycles on the loop
-thread through :meth:`command`; nothing here blocks during ``step``.
+Commands from the control socket (start, stop, reset, recover, tare) arrive between cycles on the
+loop thread through :meth:`command`; nothing here blocks during ``step``.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from pydantic import BaseModel
 from irb6_hil import __version__
 from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController, ControlSetpoint
-from irb6_hil.drivers.base import DriveState
+from irb6_hil.drivers.base import DriveState, SensorStatus
 from irb6_hil.drivers.faults import FaultInjector
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import ControlInputError, DriverError, Irb6Error, SafetyTrip
@@ -47,6 +47,7 @@ from irb6_hil.safety import (
     reasons,
 )
 from irb6_hil.safety.events import EVENT_STATE, EVENT_TRIP
+from irb6_hil.safety.recovery import RecoveryMotion
 from irb6_hil.sensing.estimator import WrenchEstimator
 from irb6_hil.sensing.health import EncoderJumpDetector, StuckChannelDetector
 from irb6_hil.sim.faults import FaultSchedule
@@ -98,8 +99,10 @@ class DataPathCycle:
             joint_lower_rad=[math.radians(v - tolerance) for v in robot.joints.position_min_deg],
             joint_upper_rad=[math.radians(v + tolerance) for v in robot.joints.position_max_deg],
             motor_speed_limit_rad_per_s=robot.motors.velocity_max_rad_s,
+            sensor_saturation_status=int(SensorStatus.SATURATED | SensorStatus.OUT_OF_RANGE),
         )
         self.supervisor = Supervisor(config.safety, self.pipeline)
+        self.recovery = RecoveryMotion(config.safety, config.controller.contact.off_threshold_n)
         self.ctx = SafetyContext.zeros(5)
         self._stuck = StuckChannelDetector(config.safety.stuck_sensor_cycles)
         self._encoder_check = EncoderJumpDetector(robot.motors.velocity_max_rad_s)
@@ -265,6 +268,8 @@ class DataPathCycle:
             ctx.command.set_zero()
             ctx.commanded_position[:] = self._tool
             return ""
+        if self.supervisor.state is SupervisorState.RECOVERING:
+            return self._control_recovery(force, dt)
         try:
             if running:
                 self._task_time_s += dt
@@ -273,15 +278,7 @@ class DataPathCycle:
                 )
                 adapt = self._adapt_allowed
                 out = self.controller.update(force, setpoint, dt, adapt=adapt)
-                result = self.loop.update(self._joints, out.xc, out.xc_dot)
-                np.subtract(out.xc, self._tool, out=self._cart_command)
-                self._cart_command *= self._kx
-                self._cart_command += out.xc_dot
-                ctx.command.cart_velocity[:] = self._cart_command
-                ctx.command.joint_velocity[:] = result.joint_velocity_rad_s
-                ctx.command.motor_velocity[:] = result.motor_velocity_rad_s
-                self._motor_command_raw[:] = result.motor_velocity_rad_s
-                ctx.commanded_position[:] = out.xc
+                self._command_towards(out.xc, out.xc_dot)
             else:
                 ctx.command.set_zero()
                 ctx.commanded_position[:] = self._tool
@@ -292,6 +289,41 @@ class DataPathCycle:
             ctx.command.set_zero()
             return str(err)
         return ""
+
+    def _control_recovery(self, force: np.ndarray, dt: float) -> str:
+        """The recover command's motion (real-time): away from the contact through the position
+        loop until the force is relieved; then the supervisor stops it."""
+        ctx, recovery = self.ctx, self.recovery
+        try:
+            relieved = recovery.update(self._tool, force, dt)
+        except SafetyTrip as trip:
+            self.supervisor.trip(trip)
+            relieved = True
+        if relieved:
+            # moved_m is the straight-line distance from where the recovery began
+            self.supervisor.finish_recovery(f"force relieved after {recovery.moved_m * 1e3:.1f} mm")
+            ctx.command.set_zero()
+            ctx.commanded_position[:] = self._tool
+            return ""
+        try:
+            self._command_towards(recovery.target, recovery.velocity)
+        except ControlInputError as err:
+            ctx.command.set_zero()
+            return str(err)
+        return ""
+
+    def _command_towards(self, xc: np.ndarray, xc_dot: np.ndarray) -> None:
+        """The position loop's command for xC, xC' into the safety context (real-time)."""
+        ctx = self.ctx
+        result = self.loop.update(self._joints, xc, xc_dot)
+        np.subtract(xc, self._tool, out=self._cart_command)
+        self._cart_command *= self._kx
+        self._cart_command += xc_dot
+        ctx.command.cart_velocity[:] = self._cart_command
+        ctx.command.joint_velocity[:] = result.joint_velocity_rad_s
+        ctx.command.motor_velocity[:] = result.motor_velocity_rad_s
+        self._motor_command_raw[:] = result.motor_velocity_rad_s
+        ctx.commanded_position[:] = xc
 
     def _fill_safety_context(
         self, slot: SlotInfo, fresh: bool, sensor_ok: bool, status: int, motors: Any
@@ -471,15 +503,16 @@ class DataPathCycle:
     # -- commands between cycles -----------------------------------------------------------------
 
     def command(self, name: str, args: Mapping[str, Any]) -> dict[str, Any]:
-        """start [task], stop, reset, tare. A refusal raises an Irb6Error that says why."""
+        """start [task], stop, reset, recover, tare. A refusal raises an Irb6Error that says why."""
         handler = {
             "start": self._cmd_start,
             "stop": self._cmd_stop,
             "reset": self._cmd_reset,
+            "recover": self._cmd_recover,
             "tare": self._cmd_tare,
         }.get(name)
         if handler is None:
-            raise Irb6Error(f"unknown command {name!r}: use start, stop, reset or tare")
+            raise Irb6Error(f"unknown command {name!r}: use start, stop, reset, recover or tare")
         reply = handler(args)
         if self.recorder is not None:
             # Logged with its arguments so that replay applies it between the same two cycles.
@@ -539,11 +572,34 @@ class DataPathCycle:
             self.recorder.clear_loss_trip()
         return {"state": self.supervisor.state.value}
 
+    def _cmd_recover(self, args: Mapping[str, Any]) -> dict[str, Any]:
+        drivers = self.drivers
+        assert drivers is not None
+        ctx = self.ctx
+        self.supervisor.recover(lambda reason: self._persisting_cause(reason, ctx), ctx.force)
+        direction = self.recovery.begin(self._tool, ctx.force)
+        try:
+            drivers.actuator.enable()
+        except DriverError as err:
+            self.supervisor.stop(category=0, message=f"drives would not enable: {err}")
+            raise Irb6Error(f"recover refused: the drives would not enable: {err}") from err
+        self._driver_error = ""
+        return {
+            "state": self.supervisor.state.value,
+            "direction": direction,
+            "speed_m_per_s": self.recovery.speed_m_per_s,
+            "max_distance_m": self.recovery.distance_m,
+        }
+
     def _persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
         """Why the cause of ``reason`` persists, or None once it is gone (reset check)."""
         if reason == reasons.DRIVER_FAULT:
-            # The actuator latches drive faults until enable(), which performs the drives' own
-            # fault reset and refuses when the fault persists: start checks this cause again.
+            # The drives latch their faults: ask for a fault reset, refused while a cause lasts.
+            assert self.drivers is not None
+            try:
+                self.drivers.actuator.reset_faults()
+            except DriverError as err:
+                return str(err)
             return None
         if (
             reason in (reasons.SENSOR_FAULT, reasons.SENSOR_STALE)
@@ -567,7 +623,7 @@ class DataPathCycle:
 
     @property
     def state(self) -> str:
-        """IDLE, RUNNING, STOPPING or FAULT."""
+        """IDLE, RUNNING, STOPPING, FAULT or RECOVERING."""
         return self.supervisor.state.value
 
     def request_stop(self) -> None:

@@ -1,7 +1,8 @@
 """The control socket's wire format: JSON lines, the command names, task files.
 
 Requests are one JSON object per line: ``{"cmd": "status"}``, ``{"cmd": "start", "task": PATH}``,
-``{"cmd": "stop"}``, ``{"cmd": "reset"}``, ``{"cmd": "tare"}``; an optional ``"id"`` is echoed back.
+``{"cmd": "stop"}``, ``{"cmd": "reset"}``, ``{"cmd": "recover"}``, ``{"cmd": "tare"}``; an optional
+``"id"`` is echoed back.
 Every reply is one line, ``{"ok": true, ...}`` or ``{"ok": false, "error": "..."}``.
 """
 
@@ -17,7 +18,7 @@ from irb6_hil.config.loader import read_yaml, validate
 from irb6_hil.errors import ConfigError
 from irb6_hil.task.config import TaskConfig
 
-LOOP_COMMANDS = ("start", "stop", "reset", "tare")  # applied by the loop thread
+LOOP_COMMANDS = ("start", "stop", "reset", "recover", "tare")  # applied by the loop thread
 KNOWN_COMMANDS = ("status", *LOOP_COMMANDS)
 
 

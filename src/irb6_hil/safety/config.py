@@ -53,6 +53,7 @@ class StopCategories(Section):
     adaptation_bound: StopCategoryValue = 2
     deadline_miss: StopCategoryValue = 1
     contact_lost: StopCategoryValue = 2
+    recovery_failed: StopCategoryValue = 1  # the recovery moves away from the contact: ramp down
     control_error: StopCategoryValue = 1
     driver_error: StopCategoryValue = 0
     recorder_loss: StopCategoryValue = 2  # the robot may stop where it is; the log must not lie
@@ -154,6 +155,26 @@ class SafetyConfig(Section):
         gt=0.0,
         description="trip when an adaptive parameter stays at its bound this long in a force phase",
     )
+    recovery_speed_m_per_s: float = Field(
+        default=0.005,
+        gt=0.0,
+        le=0.05,
+        description="recover: tool speed away from the contact after a force trip",
+    )
+    recovery_distance_m: float = Field(
+        default=0.02,
+        gt=0.0,
+        le=0.1,
+        description="recover: trip (recovery_failed) when the tool moved this far (straight line)"
+        " and the force is still not below the contact-off threshold",
+    )
+    recovery_force_margin_n: float = Field(
+        default=10.0,
+        ge=0.0,
+        le=50.0,
+        description="recover: the force ceiling becomes |F| at the start of the recovery plus this"
+        " (per axis, never below force_ceiling_n); above it the recovery trips force_ceiling",
+    )
     stop_ramp_s: float = Field(
         default=0.5,
         gt=0.0,
@@ -170,4 +191,6 @@ class SafetyConfig(Section):
             raise ValueError(
                 "contact_lost_speed_m_per_s must not exceed cartesian_speed_limit_m_per_s"
             )
+        if self.recovery_speed_m_per_s > self.cartesian_speed_limit_m_per_s:
+            raise ValueError("recovery_speed_m_per_s must not exceed cartesian_speed_limit_m_per_s")
         return self

@@ -18,6 +18,10 @@ EVENT_TRIP: Final = "trip"  # a trip was handled (first occurrence of its reason
 EVENT_STOP: Final = "stop"  # a requested (operator) stop began
 EVENT_CLAMP_STARTED: Final = "clamp_started"  # a limit began clamping
 EVENT_CLAMP_ENDED: Final = "clamp_ended"  # a limit stopped clamping (``cycles`` = how long)
+EVENT_RECOVERY: Final = "recovery"  # a recovery began or ended (``reason`` = RECOVERY_OUTCOMES)
+
+# What ``recover`` did: began, relieved the force, ended by a trip, stopped by an operator stop.
+RECOVERY_OUTCOMES: Final[tuple[str, ...]] = ("started", "relieved", "tripped", "stopped")
 
 EVENT_KINDS: Final[tuple[str, ...]] = (
     EVENT_STATE,
@@ -25,6 +29,7 @@ EVENT_KINDS: Final[tuple[str, ...]] = (
     EVENT_STOP,
     EVENT_CLAMP_STARTED,
     EVENT_CLAMP_ENDED,
+    EVENT_RECOVERY,
 )
 
 

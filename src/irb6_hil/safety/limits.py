@@ -132,20 +132,48 @@ class DriverFaultLimit(Limit):
 
 class SensorHealthLimit(Limit):
     """Trip at once on a sensor error, and after ``stale_cycles`` cycles in a row without a fresh
-    sample (3 by default: a frozen sensor trips within 3 cycles)."""
+    sample (3 by default: a frozen sensor trips within 3 cycles).
 
-    __slots__ = ("_fault_category", "_stale_category", "_stale_count", "_stale_cycles")
+    During a recovery (``tolerate_saturation``) a sample whose only flags are in
+    ``saturation_status`` (a channel at the end of its range) passes: the tool starts pressed
+    beyond the sensor's range, which is why it recovers, and the reading says "at least full
+    scale". Every other error still trips.
+    """
 
-    def __init__(self, stale_cycles: int, fault_category: int, stale_category: int) -> None:
+    __slots__ = (
+        "_fault_category",
+        "_saturation",
+        "_stale_category",
+        "_stale_count",
+        "_stale_cycles",
+        "_tolerate",
+    )
+
+    def __init__(
+        self,
+        stale_cycles: int,
+        fault_category: int,
+        stale_category: int,
+        saturation_status: int = 0,
+    ) -> None:
         super().__init__("sensor_health", (reasons.SENSOR_FAULT, reasons.SENSOR_STALE))
         self._stale_cycles = stale_cycles
         self._fault_category = fault_category
         self._stale_category = stale_category
         self._stale_count = 0
+        self._saturation = saturation_status
+        self._tolerate = False
+
+    def tolerate_saturation(self, on: bool) -> None:
+        """Let saturated samples pass (a recovery) or not (the default; ``reset`` too)."""
+        self._tolerate = on and self._saturation != 0
 
     def __call__(self, ctx: SafetyContext) -> bool:
         """Real-time."""
-        if not ctx.sensor_ok:
+        saturated_only = (
+            self._tolerate and ctx.sensor_status != 0 and not ctx.sensor_status & ~self._saturation
+        )
+        if not ctx.sensor_ok and not saturated_only:
             raise SafetyTrip(
                 reasons.SENSOR_FAULT,
                 self._fault_category,
@@ -162,8 +190,9 @@ class SensorHealthLimit(Limit):
         return False
 
     def reset(self) -> None:
-        """Forget the stale count."""
+        """Forget the stale count; saturation trips again."""
         self._stale_count = 0
+        self._tolerate = False
 
     def persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
         """The sensor must be error-free (fault) or deliver fresh samples again (stale)."""
@@ -175,32 +204,51 @@ class SensorHealthLimit(Limit):
 
 
 class ForceCeilingLimit(Limit):
-    """Trip in the same cycle when |F| exceeds the ceiling on any axis."""
+    """Trip in the same cycle when |F| exceeds the ceiling on any axis.
 
-    __slots__ = ("_category", "_ceiling")
+    During a recovery (``relax``) the ceiling of each axis is raised to |F| at the start of the
+    recovery plus a margin, never below the configured one: backing off may not press harder than
+    it started, and it would trip again the moment it did.
+    """
+
+    __slots__ = ("_active", "_category", "_ceiling", "_relaxed")
 
     def __init__(self, ceiling_n: FloatArray, category: int) -> None:
         super().__init__("force_ceiling", (reasons.FORCE_CEILING,))
         self._ceiling = np.array(ceiling_n, dtype=float)
+        self._active = self._ceiling.copy()
+        self._relaxed = False
         self._category = category
 
-    def _excess(self, force: FloatArray) -> str | None:
-        over = np.abs(force) > self._ceiling
+    def relax(self, force_n: FloatArray, margin_n: float) -> None:
+        """The recovery ceiling: max(ceiling, |force_n| + margin_n) per axis (between cycles)."""
+        np.maximum(self._ceiling, np.abs(force_n) + margin_n, out=self._active)
+        self._relaxed = True
+
+    def reset(self) -> None:
+        """Back to the configured ceiling."""
+        self._active[:] = self._ceiling
+        self._relaxed = False
+
+    def _excess(self, force: FloatArray, ceiling: FloatArray) -> str | None:
+        over = np.abs(force) > ceiling
         if not over.any():
             return None
         axis = int(np.argmax(over))
-        return f"F{'xyz'[axis]} = {force[axis]:.1f} N exceeds {self._ceiling[axis]:.1f} N"
+        return f"F{'xyz'[axis]} = {force[axis]:.1f} N exceeds {ceiling[axis]:.1f} N"
 
     def __call__(self, ctx: SafetyContext) -> bool:
         """Real-time."""
-        message = self._excess(ctx.force)
+        message = self._excess(ctx.force, self._active)
         if message is not None:
+            if self._relaxed:
+                message += " (recovery: the force at its start plus the margin)"
             raise SafetyTrip(reasons.FORCE_CEILING, self._category, message)
         return False
 
     def persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
-        """The force must be below the ceiling again."""
-        message = self._excess(ctx.force)
+        """The force must be below the (configured) ceiling again."""
+        message = self._excess(ctx.force, self._ceiling)
         return None if message is None else f"still {message}"
 
 

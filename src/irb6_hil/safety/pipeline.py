@@ -39,13 +39,16 @@ from irb6_hil.safety.limits import (
 class LimitPipeline:
     """Runs its limits in order on a :class:`SafetyContext`; keeps the previous output."""
 
-    __slots__ = ("_limits", "previous")
+    __slots__ = ("_ceilings", "_limits", "_sensors", "previous")
 
     def __init__(self, limits: Sequence[Limit], previous: MotionCommand) -> None:
         """``previous`` is the command object that the deadline and acceleration limits were given;
         the pipeline overwrites it with each cycle's output."""
         self._limits = tuple(limits)
         self.previous = previous
+        # What a recovery relaxes (see begin_recovery), found once.
+        self._ceilings = tuple(x for x in self._limits if isinstance(x, ForceCeilingLimit))
+        self._sensors = tuple(x for x in self._limits if isinstance(x, SensorHealthLimit))
 
     @property
     def limits(self) -> tuple[Limit, ...]:
@@ -75,6 +78,22 @@ class LimitPipeline:
         for limit in self._limits:
             limit.reset()
 
+    def begin_recovery(self, force_n: FloatArray, margin_n: float) -> None:
+        """Relax what a recovery from a force trip must get past, nothing else: the force ceiling
+        becomes the force at its start plus ``margin_n``, and a saturated sensor (pressed beyond
+        its range) does not trip. Between cycles, after ``reset``."""
+        for ceiling in self._ceilings:
+            ceiling.relax(force_n, margin_n)
+        for sensor in self._sensors:
+            sensor.tolerate_saturation(True)
+
+    def end_recovery(self) -> None:
+        """Every limit as configured again (``reset`` does this too); cheap, run on every stop."""
+        for ceiling in self._ceilings:
+            ceiling.reset()
+        for sensor in self._sensors:
+            sensor.tolerate_saturation(False)
+
     def persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
         """A message if the cause of trip ``reason`` is still present in ``ctx``, else None.
 
@@ -102,10 +121,13 @@ def build_pipeline(
     joint_lower_rad: Sequence[float] | FloatArray,
     joint_upper_rad: Sequence[float] | FloatArray,
     motor_speed_limit_rad_per_s: Sequence[float] | FloatArray,
+    sensor_saturation_status: int = 0,
 ) -> LimitPipeline:
     """The pipeline for ``config`` and the robot's joint ranges and motor speed limits (start-up).
 
     The number of joints (= motors) is the length of ``joint_lower_rad``.
+    ``sensor_saturation_status`` holds the sensor status bits that mean "at the end of its range"
+    (a recovery lets them pass; 0: none).
     """
     lower = _vector(joint_lower_rad, "joint_lower_rad")
     n = lower.shape[0]
@@ -122,7 +144,12 @@ def build_pipeline(
         ForceRateLimit(config.force_rate_limit_n_per_s, cat.force_rate),
         # After the force checks: a sample beyond the sensor's range still says "too much force",
         # and a force trip stops at once (category 0) where a sensor fault would ramp (1).
-        SensorHealthLimit(config.stale_sensor_cycles, cat.sensor_fault, cat.sensor_stale),
+        SensorHealthLimit(
+            config.stale_sensor_cycles,
+            cat.sensor_fault,
+            cat.sensor_stale,
+            sensor_saturation_status,
+        ),
         AdaptationBoundLimit(config.adaptation_bound_max_s, cat.adaptation_bound),
         DeadlineLimit(
             trip_consecutive=config.deadline_miss_trip_count,

@@ -24,6 +24,7 @@ JOINT_LIMIT: Final = "joint_limit"  # a joint is closer to its range end than th
 ADAPTATION_BOUND: Final = "adaptation_bound"  # an adaptive parameter stayed at its bound too long
 DEADLINE_MISS: Final = "deadline_miss"  # too many missed deadlines in a row
 CONTACT_LOST: Final = "contact_lost"  # contact lost in a force phase and not regained in time
+RECOVERY_FAILED: Final = "recovery_failed"  # recover moved its full distance, force not relieved
 
 # Trip reasons the loop raises itself (through Supervisor.trip).
 CONTROL_ERROR: Final = "control_error"  # the controller refused its input (ControlInputError)
@@ -47,6 +48,7 @@ TRIP_REASONS: Final[tuple[str, ...]] = (
     ADAPTATION_BOUND,
     DEADLINE_MISS,
     CONTACT_LOST,
+    RECOVERY_FAILED,
     CONTROL_ERROR,
     DRIVER_ERROR,
     RECORDER_LOSS,
@@ -55,6 +57,9 @@ TRIP_REASONS: Final[tuple[str, ...]] = (
 
 STOP_REASONS: Final[tuple[str, ...]] = (*TRIP_REASONS, OPERATOR_STOP)
 """Every reason a stop can have; each has a stop category in ``SafetyConfig.categories``."""
+
+FORCE_REASONS: Final = frozenset({FORCE_CEILING, FORCE_RATE})
+"""Trips that can leave the tool pressed into the surface: the ones ``recover`` backs off."""
 
 # Names of the limits that clamp a command (one bit each in the per-cycle clamp mask).
 CLAMP_DEADLINE_HOLD: Final = "deadline_hold"  # one missed deadline: the last safe command held

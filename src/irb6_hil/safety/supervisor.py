@@ -1,14 +1,16 @@
 """The supervisor: the one place that handles trips, stops, the latched fault and the drives' power.
 
 States: IDLE (no motion, the state after any restart), RUNNING (commands pass the limits), STOPPING
-(a controlled stop ramps the last safe velocity to zero) and FAULT (latched until ``reset``). Stop
+(a controlled stop ramps the last safe velocity to zero), FAULT (latched until ``reset``) and
+RECOVERING (``recover`` backs the tool off after a force trip, through the limits; it ends in FAULT
+with the trip still latched, see ``safety.recovery``). Stop
 categories follow IEC 60204-1: 0 removes drive power at once, 1 ramps to zero then removes it, 2
 ramps to zero and keeps the drives enabled (holding zero velocity) until someone stops them with
 category 0 or 1.
 
 The loop thread is the only caller. ``guard`` and ``filter`` are real-time; ``start``, ``stop``,
-``reset`` run between cycles. The supervisor never logs: events go to ``events`` for the loop to
-drain.
+``reset``, ``recover`` run between cycles. The supervisor never logs: events go to ``events`` for
+the loop to drain.
 """
 
 from __future__ import annotations
@@ -22,17 +24,20 @@ from typing import Any
 from irb6_hil.errors import Irb6Error, SafetyTrip
 from irb6_hil.safety import reasons
 from irb6_hil.safety.config import SafetyConfig
-from irb6_hil.safety.context import MotionCommand, SafetyContext
+from irb6_hil.safety.context import FloatArray, MotionCommand, SafetyContext
 from irb6_hil.safety.events import (
     EVENT_CLAMP_ENDED,
     EVENT_CLAMP_STARTED,
+    EVENT_RECOVERY,
     EVENT_STATE,
     EVENT_STOP,
     EVENT_TRIP,
+    RECOVERY_OUTCOMES,
     EventQueue,
     SafetyEvent,
 )
 from irb6_hil.safety.pipeline import LimitPipeline
+from irb6_hil.safety.recovery import recovery_refusal
 
 _RAMP_DONE = 1e-9  # a ramp fraction below this counts as zero (the sum of dt rounds)
 
@@ -44,6 +49,7 @@ class SupervisorState(StrEnum):
     RUNNING = "RUNNING"
     STOPPING = "STOPPING"
     FAULT = "FAULT"
+    RECOVERING = "RECOVERING"
 
 
 class StopCategory(IntEnum):
@@ -82,6 +88,8 @@ class Supervisor:
         n = pipeline.previous.motor_velocity.shape[0]
         self._categories = config.categories
         self._ramp_s = config.stop_ramp_s
+        self._recovery_margin_n = config.recovery_force_margin_n
+        self._recoveries = dict.fromkeys(RECOVERY_OUTCOMES, 0)
         self._pipeline = pipeline
         self._state = SupervisorState.IDLE
         self._drives = False
@@ -154,6 +162,7 @@ class Supervisor:
             else {"reason": last.reason, "category": last.category, "message": last.message},
             "trips_by_reason": dict(self._trips),
             "clamps_by_limit": self.clamps_by_limit,
+            "recoveries": dict(self._recoveries),
             "events_dropped": self.events.dropped,
         }
 
@@ -169,6 +178,8 @@ class Supervisor:
             raise CommandRefused(f"start refused: a fault is latched{cause}; reset it first")
         if self._state is SupervisorState.STOPPING:
             raise CommandRefused("start refused: a stop is in progress")
+        if self._state is SupervisorState.RECOVERING:
+            raise CommandRefused("start refused: a recovery is in progress")
         self._pipeline.reset()
         self._last_output.set_zero()
         self._drives = True
@@ -182,6 +193,12 @@ class Supervisor:
                 SafetyEvent(EVENT_STOP, self._cycle, reasons.OPERATOR_STOP, cat, message)
             )
             self._begin_stop(cat, fault=False)
+        elif self._state is SupervisorState.RECOVERING:  # the fault stays latched
+            self.events.put(
+                SafetyEvent(EVENT_STOP, self._cycle, reasons.OPERATOR_STOP, cat, message)
+            )
+            self._end_recovery("stopped", message)
+            self._begin_stop(cat, fault=True)
         elif self._state is SupervisorState.STOPPING:
             self._escalate(cat)
         elif cat == StopCategory.UNCONTROLLED:
@@ -192,13 +209,15 @@ class Supervisor:
 
         A trip whose reason is already latched in the current stop or fault is a repeat of the same
         cause and is ignored; a new reason during a stop is latched too and may escalate the stop.
+        During a recovery every trip counts and stops it (the reason is latched once).
         """
-        if self._state is not SupervisorState.RUNNING and any(
-            t.reason == trip.reason for t in self._latched
-        ):
+        moving = self._state in (SupervisorState.RUNNING, SupervisorState.RECOVERING)
+        repeat = any(t.reason == trip.reason for t in self._latched)
+        if repeat and not moving:
             return
         category = _valid_category(trip.category)
-        self._latched.append(trip)
+        if not repeat:
+            self._latched.append(trip)
         self._last_trip = trip
         self._trips[trip.reason] = self._trips.get(trip.reason, 0) + 1
         if not self._pending_trip:
@@ -213,7 +232,9 @@ class Supervisor:
                 state=self._state.value,
             )
         )
-        if self._state is SupervisorState.RUNNING:
+        if self._state is SupervisorState.RECOVERING:
+            self._end_recovery("tripped", f"{trip.reason}: {trip.message}")
+        if moving:
             self._begin_stop(category, fault=True)
         elif self._state is SupervisorState.STOPPING:
             self._stop_fault = True
@@ -233,6 +254,8 @@ class Supervisor:
         """
         if self._state is SupervisorState.IDLE:
             return
+        if self._state is SupervisorState.RECOVERING:
+            raise CommandRefused("reset refused: a recovery is in progress")
         if self._state is not SupervisorState.FAULT:
             raise CommandRefused(f"reset refused: nothing is latched while {self._state.value}")
         for trip in self._latched:
@@ -241,6 +264,34 @@ class Supervisor:
                 raise CommandRefused(f"reset refused: the cause of {trip.reason} persists: {why}")
         self._latched.clear()
         self._set_state(SupervisorState.IDLE, "reset")
+
+    def recover(self, check: TripCheck, force_n: FloatArray) -> None:
+        """FAULT -> RECOVERING after a force trip (see ``safety.recovery``): enable the drives,
+        forget the limits' history and relax the force ceiling to ``force_n`` (the force now) plus
+        the margin. ``check`` is the reset check. Refused, saying why, in every other case."""
+        why = recovery_refusal(self._state.value, self._latched, check)
+        if why:
+            raise CommandRefused(f"recover refused: {why}")
+        self._pipeline.reset()
+        self._pipeline.begin_recovery(force_n, self._recovery_margin_n)
+        self._last_output.set_zero()
+        self._drives = True
+        self._recoveries["started"] += 1
+        first = self._latched[0]
+        self.events.put(
+            SafetyEvent(
+                EVENT_RECOVERY, self._cycle, "started", message=f"after {first.reason}: "
+                f"{first.message}", state=SupervisorState.RECOVERING.value,
+            )
+        )  # fmt: skip
+        self._set_state(SupervisorState.RECOVERING, "recover")
+
+    def finish_recovery(self, message: str = "force relieved") -> None:
+        """The force is relieved: a controlled stop (category 1) that ends in FAULT with the trip
+        still latched, so that ``reset`` can clear it. No-op unless RECOVERING."""
+        if self._state is SupervisorState.RECOVERING:
+            self._end_recovery("relieved", message)
+            self._begin_stop(StopCategory.CONTROLLED_POWER_OFF.value, fault=True)
 
     # -- every cycle -----------------------------------------------------------------------------
 
@@ -252,12 +303,13 @@ class Supervisor:
         """
         self._cycle += 1
         mask = 0
-        if self._state is SupervisorState.RUNNING or self._state is SupervisorState.STOPPING:
+        state = self._state
+        if state is not SupervisorState.IDLE and state is not SupervisorState.FAULT:
             try:
                 mask = self._pipeline.run(ctx)
             except SafetyTrip as trip:
                 self.trip(trip)
-        if self._state is not SupervisorState.RUNNING:
+        if self._state is not SupervisorState.RUNNING and not self._recovering:
             mask = 0  # a stop overrides the command: its clamps did not reach a driver
         self._note_clamps(mask)
         self.filter(ctx.command, ctx.dt)
@@ -270,11 +322,11 @@ class Supervisor:
         return ctx.command
 
     def filter(self, command: MotionCommand, dt: float) -> MotionCommand:
-        """Decide in place the command that reaches the drivers: unchanged while RUNNING, the stop
-        ramp while STOPPING, zero while IDLE or FAULT. Never lets a non-finite value through. Real-
-        time.
+        """Decide in place the command that reaches the drivers: unchanged while RUNNING or
+        RECOVERING, the stop ramp while STOPPING, zero while IDLE or FAULT. Never lets a non-finite
+        value through. Real-time.
         """
-        if self._state is SupervisorState.RUNNING:
+        if self._state is SupervisorState.RUNNING or self._recovering:
             if command.is_finite():
                 self._last_output.copy_from(command)
                 self.record.stop_scale = 1.0
@@ -307,6 +359,18 @@ class Supervisor:
 
     # -- internals -------------------------------------------------------------------------------
 
+    @property
+    def _recovering(self) -> bool:
+        return self._state is SupervisorState.RECOVERING
+
+    def _end_recovery(self, outcome: str, message: str) -> None:
+        self._recoveries[outcome] += 1
+        self.events.put(
+            SafetyEvent(
+                EVENT_RECOVERY, self._cycle, outcome, message=message, state=self._state.value
+            )
+        )
+
     def _set_state(self, new: SupervisorState, why: str) -> None:
         old = self._state
         if new is old:
@@ -336,6 +400,7 @@ class Supervisor:
                 self._finish_stop()
 
     def _finish_stop(self, why: str = "") -> None:
+        self._pipeline.end_recovery()  # a recovery's relaxed limits end with its stop
         if self._stop_category != StopCategory.CONTROLLED_POWER_ON:
             self._drives = False
         if not why:

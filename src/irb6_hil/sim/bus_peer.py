@@ -404,8 +404,11 @@ class BusPeer:
                 drive.drop_tpdo = 10**9 if on else 0
             elif kind == "heartbeat_loss":
                 drive.heartbeat = not on
-            elif kind == "drive_fault" and on:
-                self.inject_drive_fault(index)
+            elif kind == "drive_fault":
+                if on:
+                    self.inject_drive_fault(index)
+                else:
+                    self.clear_drive_fault(index)  # the cause is gone; the fault stays latched
             elif kind == "encoder_glitch" and on:
                 with self._lock:
                     drive.position_offset += int(value or 0)

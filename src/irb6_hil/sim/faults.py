@@ -106,8 +106,9 @@ KIND_SPECS: Final[Mapping[str, KindSpec]] = {
         "the encoder of this axis jumps by `value` counts (and stays offset)",
     ),
     "drive_fault": KindSpec(
-        True, "motor_axis", True, "", None, (0, 0), None, (0, 0),
-        "the drive of this axis enters its fault state (statusword bit 3, EMCY)",
+        False, "motor_axis", True, "", None, (0, 0), 1.0, (0.2, 2.0),
+        "the drive of this axis enters its fault state (statusword bit 3, EMCY) and keeps it"
+        " latched: its cause lasts the window, after which a fault reset clears it",
     ),
     "heartbeat_loss": KindSpec(
         False, "motor_axis", False, "", None, (0, 0), None, (0.2, 2.0),

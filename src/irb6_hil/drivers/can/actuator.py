@@ -14,8 +14,9 @@ answer with TPDO1 (statusword, velocity) and TPDO2 (position). The next ``read()
 
 Faults (latched, with a reason): statusword fault bit; a drive leaving operation enabled; TPDOs
 missing for ``feedback_missing_cycles``; no heartbeat within ``heartbeat_timeout_s``; a node not
-OPERATIONAL; EMCY; and the bus faults of :class:`~.link.CanLink`. ``enable()`` runs fault reset and
-0x06 -> 0x07 -> 0x0F, checking the statusword (mask 0x6F: 0x21, 0x23, 0x27) after each step.
+OPERATIONAL; EMCY; and the bus faults of :class:`~.link.CanLink`. ``reset_faults()`` runs fault
+reset (controlword bit 7) on the drives in FAULT; ``enable()`` runs it too, then 0x06 -> 0x07 ->
+0x0F, checking the statusword (mask 0x6F: 0x21, 0x23, 0x27) after each step.
 ``disable()`` sends disable voltage (0x00) and ``quick_stop()`` quick stop (0x02), applied at the
 next SYNC; ``close()`` sends quick stop and disable voltage with a SYNC each, then NMT
 pre-operational.
@@ -311,7 +312,9 @@ class CanActuator(Actuator):
                 ]
                 raise DriverTimeoutError(f"can: drives did not reach {name}: {', '.join(late)}")
 
-    def _enable(self) -> None:
+    def _reset_faults(self) -> None:
+        """Fault reset on every drive in FAULT (a rising controlword bit 7), then disable voltage;
+        the link reports every kind of fault again."""
         self._link.rearm()
         with self._link.cond:
             nmt = list(self._nmt_state)
@@ -322,9 +325,15 @@ class CanActuator(Actuator):
         self._missing = [0] * self.n_axes
         if any(word & cia402.SW_FAULT_BIT for word in words):
             self._step_to(cia402.CW_DISABLE_VOLTAGE, 0, 0, "fault reset")  # bit 7 low first
-            self._step_to(  # a fault whose cause persists survives the reset edge
-                cia402.CW_FAULT_RESET, 0x4F, 0x40, "switch on disabled", _FAULT_RESET_CYCLES
-            )
+            try:  # a fault whose cause persists survives the reset edge
+                self._step_to(
+                    cia402.CW_FAULT_RESET, 0x4F, 0x40, "switch on disabled", _FAULT_RESET_CYCLES
+                )
+            finally:
+                self._controlword = cia402.CW_DISABLE_VOLTAGE
+
+    def _enable(self) -> None:
+        self._reset_faults()
         self._step_to(cia402.CW_SHUTDOWN, cia402.SW_STATE_MASK, 0x21, "ready to switch on")
         self._step_to(cia402.CW_SWITCH_ON, cia402.SW_STATE_MASK, 0x23, "switched on")
         self._step_to(cia402.CW_ENABLE_OPERATION, cia402.SW_STATE_MASK, 0x27, "operation enabled")
