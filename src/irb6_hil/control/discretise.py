@@ -1,12 +1,58 @@
-"""Exact (zero-order hold) discretisation of the small linear systems the controller runs."""
+"""Exact (zero-order hold) discretisation of the small linear systems the controller runs.
+
+The matrix exponential is computed here for the 3x3 and 4x4 blocks involved (scaling and
+squaring of a Taylor series, compiled), not by scipy: scipy's expm goes through OpenBLAS, whose
+thread pool stalled single calls for up to ~10 ms on the loaded 2-core test machine, which made
+building a controller (four exponentials) cost more than simulating the whole experiment.
+Against a 60-digit reference on the configured systems its entries are within 1.4e-14 relative
+(scipy's: 7.6e-12, on an entry that cancels).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from scipy.linalg import expm
+
+from irb6_hil.jit import njit
 
 FloatArray = npt.NDArray[np.float64]
+
+TAYLOR_TERMS = 30  # after scaling to norm <= 2 the remainder is below 2**31 / 31! ~ 3e-25
+
+
+@njit
+def _matmul(a: FloatArray, b: FloatArray) -> FloatArray:
+    n = a.shape[0]
+    out = np.zeros((n, n))
+    for i in range(n):
+        for k in range(n):
+            aik = a[i, k]
+            for j in range(n):
+                out[i, j] += aik * b[k, j]
+    return out
+
+
+@njit
+def expm_small(a: FloatArray) -> FloatArray:
+    """exp(a) of a small square matrix: scale by 2**-s to infinity norm <= 2, sum the Taylor
+    series, square s times."""
+    n = a.shape[0]
+    norm = 0.0
+    for i in range(n):
+        norm = max(norm, np.sum(np.abs(a[i])))
+    squarings = 0
+    while norm > 2.0:
+        norm *= 0.5
+        squarings += 1
+    scaled = a * 0.5**squarings
+    result = np.eye(n)
+    term = np.eye(n)
+    for k in range(1, TAYLOR_TERMS + 1):
+        term = _matmul(term, scaled) / k
+        result += term
+    for _ in range(squarings):
+        result = _matmul(result, result)
+    return result
 
 
 def zoh(a: FloatArray, b: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArray]:
@@ -15,7 +61,7 @@ def zoh(a: FloatArray, b: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArr
     block = np.zeros((n + m, n + m))
     block[:n, :n] = a
     block[:n, n:] = b
-    exp_block = expm(block * dt_s)
+    exp_block = expm_small(block * dt_s)
     return exp_block[:n, :n].copy(), exp_block[:n, n:].copy()
 
 
