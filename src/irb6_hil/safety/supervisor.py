@@ -176,10 +176,9 @@ class Supervisor:
             first = self._latched[0] if self._latched else None
             cause = "" if first is None else f" ({first.reason}: {first.message})"
             raise CommandRefused(f"start refused: a fault is latched{cause}; reset it first")
-        if self._state is SupervisorState.STOPPING:
-            raise CommandRefused("start refused: a stop is in progress")
-        if self._state is SupervisorState.RECOVERING:
-            raise CommandRefused("start refused: a recovery is in progress")
+        busy = {SupervisorState.STOPPING: "a stop", SupervisorState.RECOVERING: "a recovery"}
+        if self._state in busy:
+            raise CommandRefused(f"start refused: {busy[self._state]} is in progress")
         self._pipeline.reset()
         self._last_output.set_zero()
         self._drives = True
@@ -188,17 +187,14 @@ class Supervisor:
     def stop(self, category: int | None = None, message: str = "stop requested") -> None:
         """Begin a requested stop (category from config when None). Not a fault: ends in IDLE."""
         cat = self._categories.operator_stop if category is None else _valid_category(category)
-        if self._state is SupervisorState.RUNNING:
+        if self._state is SupervisorState.RUNNING or self._recovering:
             self.events.put(
                 SafetyEvent(EVENT_STOP, self._cycle, reasons.OPERATOR_STOP, cat, message)
             )
-            self._begin_stop(cat, fault=False)
-        elif self._state is SupervisorState.RECOVERING:  # the fault stays latched
-            self.events.put(
-                SafetyEvent(EVENT_STOP, self._cycle, reasons.OPERATOR_STOP, cat, message)
-            )
-            self._end_recovery("stopped", message)
-            self._begin_stop(cat, fault=True)
+            recovering = self._recovering
+            if recovering:
+                self._note_recovery("stopped", message)
+            self._begin_stop(cat, fault=recovering)  # a recovery's fault stays latched
         elif self._state is SupervisorState.STOPPING:
             self._escalate(cat)
         elif cat == StopCategory.UNCONTROLLED:
@@ -224,16 +220,12 @@ class Supervisor:
             self._pending_trip = trip.reason
         self.events.put(
             SafetyEvent(
-                EVENT_TRIP,
-                self._cycle,
-                trip.reason,
-                category,
-                trip.message,
+                EVENT_TRIP, self._cycle, trip.reason, category, trip.message,
                 state=self._state.value,
             )
-        )
-        if self._state is SupervisorState.RECOVERING:
-            self._end_recovery("tripped", f"{trip.reason}: {trip.message}")
+        )  # fmt: skip
+        if self._recovering:
+            self._note_recovery("tripped", f"{trip.reason}: {trip.message}")
         if moving:
             self._begin_stop(category, fault=True)
         elif self._state is SupervisorState.STOPPING:
@@ -276,21 +268,15 @@ class Supervisor:
         self._pipeline.begin_recovery(force_n, self._recovery_margin_n)
         self._last_output.set_zero()
         self._drives = True
-        self._recoveries["started"] += 1
         first = self._latched[0]
-        self.events.put(
-            SafetyEvent(
-                EVENT_RECOVERY, self._cycle, "started", message=f"after {first.reason}: "
-                f"{first.message}", state=SupervisorState.RECOVERING.value,
-            )
-        )  # fmt: skip
+        self._note_recovery("started", f"after {first.reason}: {first.message}")
         self._set_state(SupervisorState.RECOVERING, "recover")
 
     def finish_recovery(self, message: str = "force relieved") -> None:
         """The force is relieved: a controlled stop (category 1) that ends in FAULT with the trip
         still latched, so that ``reset`` can clear it. No-op unless RECOVERING."""
         if self._state is SupervisorState.RECOVERING:
-            self._end_recovery("relieved", message)
+            self._note_recovery("relieved", message)
             self._begin_stop(StopCategory.CONTROLLED_POWER_OFF.value, fault=True)
 
     # -- every cycle -----------------------------------------------------------------------------
@@ -363,7 +349,7 @@ class Supervisor:
     def _recovering(self) -> bool:
         return self._state is SupervisorState.RECOVERING
 
-    def _end_recovery(self, outcome: str, message: str) -> None:
+    def _note_recovery(self, outcome: str, message: str) -> None:
         self._recoveries[outcome] += 1
         self.events.put(
             SafetyEvent(
