@@ -38,22 +38,24 @@ class CartesianPlant:
         start = np.asarray(start_position_m, dtype=np.float64)
         self._lag = LagServo(config.servo, dt_s, start)
         self._position_servo = IdealPositionServo(dt_s, start)
+        servo = self._position_servo if self._ideal else self._lag
+        self._position, self._velocity = servo.position, servo.velocity  # updated in place
         self._true_force = np.zeros(3)
         self._measured = np.zeros(3)
 
     @property
     def position(self) -> FloatArray:
         """Tool position (m)."""
-        return self._position_servo.position if self._ideal else self._lag.position
+        return self._position
 
     @property
     def velocity(self) -> FloatArray:
         """Tool velocity (m/s)."""
-        return self._position_servo.velocity if self._ideal else self._lag.velocity
+        return self._velocity
 
     def true_force(self) -> FloatArray:
         """Force the tool exerts on the environment now (N); overwritten at the next call."""
-        self.environment.force_into(self.position, self.velocity, self._true_force)
+        self.environment.force_into(self._position, self._velocity, self._true_force)
         return self._true_force
 
     def measure_force(self, true_force: FloatArray) -> FloatArray:

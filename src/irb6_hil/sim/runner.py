@@ -64,22 +64,11 @@ def expected_duration_s(config: Irb6Config) -> float:
     return approach + task.settle_s + slide + retract + TAIL_S + 1.0
 
 
-# Columns of the trace buffer, one row per cycle; (n,) fields take one column, (n, 3) fields three.
-_TIME, _POSITION, _FORCE_TRUE, _FORCE, _XC, _XR, _PATH, _E, _EM, _F, _KP, _KD = (
-    0,
-    1,
-    4,
-    7,
-    10,
-    13,
-    16,
-    19,
-    22,
-    25,
-    28,
-    31,
-)
-_WIDTH = 34
+# The trace buffer: one row per cycle, the time, then three columns for each of these signals
+# in this order (the order of the tuple run_experiment passes to _record).
+_SIGNALS = ("position_m", "force_true_n", "force_n", "xc_m", "xr_m", "path_m", "e_n", "em_n",
+            "f_m", "kp", "kd")  # fmt: skip
+_WIDTH = 1 + 3 * len(_SIGNALS)
 
 
 @njit
@@ -93,8 +82,8 @@ def _record(  # noqa: PLR0917 (a kernel: positional on the hot path)
 ) -> None:
     """Write one cycle's row: the time, then three columns per signal, in the buffer's order."""
     row = buffer[cycle]
-    row[_TIME] = time_s
-    column = _POSITION
+    row[0] = time_s
+    column = 1
     for signal in signals:
         for axis in range(3):
             row[column + axis] = signal[axis]
@@ -106,25 +95,11 @@ def _record(  # noqa: PLR0917 (a kernel: positional on the hot path)
 def _trace_from(
     buffer: FloatArray, engaged: npt.NDArray[np.bool_], phase: npt.NDArray[np.str_]
 ) -> SimTrace:
-    def columns(start: int) -> FloatArray:
-        return np.ascontiguousarray(buffer[:, start : start + 3])
-
-    return SimTrace(
-        time_s=buffer[:, _TIME].copy(),
-        position_m=columns(_POSITION),
-        force_true_n=columns(_FORCE_TRUE),
-        force_n=columns(_FORCE),
-        xc_m=columns(_XC),
-        xr_m=columns(_XR),
-        path_m=columns(_PATH),
-        e_n=columns(_E),
-        em_n=columns(_EM),
-        f_m=columns(_F),
-        kp=columns(_KP),
-        kd=columns(_KD),
-        engaged=engaged.copy(),
-        phase=phase,
-    )
+    signals = {
+        name: np.ascontiguousarray(buffer[:, 1 + 3 * i : 4 + 3 * i])
+        for i, name in enumerate(_SIGNALS)
+    }
+    return SimTrace(time_s=buffer[:, 0].copy(), engaged=engaged.copy(), phase=phase, **signals)
 
 
 def _phases(changes: list[tuple[int, Phase]], cycles: int) -> npt.NDArray[np.str_]:

@@ -133,7 +133,10 @@ class IdealPositionServo:
         self.velocity = np.zeros_like(self.position)
 
     def step_to(self, position_command: FloatArray) -> None:
-        """Advance one period: the position becomes the command given at the previous step."""
-        new_position = np.array(position_command, dtype=np.float64)
-        self.velocity = (new_position - self.position) / self.dt_s
-        self.position = new_position
+        """Advance one period: the position becomes the command given at the previous step.
+
+        ``position`` and ``velocity`` are updated in place.
+        """
+        np.subtract(position_command, self.position, out=self.velocity)
+        self.velocity /= self.dt_s
+        self.position[:] = position_command
