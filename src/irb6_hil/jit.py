@@ -34,7 +34,9 @@ except (ImportError, OSError) as err:  # OSError: llvmlite found no executable m
     _numba = None
     UNAVAILABLE_REASON = f"{type(err).__name__}: {err}"
 else:
-    UNAVAILABLE_REASON = ""
+    UNAVAILABLE_REASON = "NUMBA_DISABLE_JIT is set" if _numba.config.DISABLE_JIT else ""
+    if UNAVAILABLE_REASON:
+        _numba = None
 
 JIT_AVAILABLE = _numba is not None
 

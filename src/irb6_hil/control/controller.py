@@ -167,7 +167,7 @@ class AdaptiveImpedanceController:
 
     def reset(self, position: FloatArray | None = None) -> None:
         """Return to free space at ``position`` (or the origin): nothing engaged, no adaptation."""
-        start = np.zeros(3) if position is None else np.asarray(position, dtype=np.float64)
+        start = np.zeros(3) if position is None else np.ascontiguousarray(position, np.float64)
         k.controller_reset(self._x, self._flags, self._below, self._c, start)
 
     def _select_step(self, dt_s: float) -> None:
