@@ -4,7 +4,8 @@ Kernels are ordinary Python functions over preallocated numpy arrays, written so
 valid both compiled and interpreted. ``njit`` compiles them in nopython mode with numpy's floating
 point semantics (division by zero gives inf or nan, no exception) and caches the machine code on
 disk (``__pycache__`` next to the source, or ``$NUMBA_CACHE_DIR``), so only the first run after
-an install or an edit pays the compile time.
+an install or an edit pays the compile time. Where no cache location is writable the kernels are
+compiled in every process (a few seconds at start-up).
 
 Two rules for kernel modules, both from how numba's cache works:
 
@@ -45,4 +46,8 @@ def njit(function: KernelT) -> KernelT:
     """Compile ``function`` lazily (at its first call) with numba, cached; or return it as is."""
     if _numba is None:
         return function
-    return cast(KernelT, _numba.njit(cache=True, nogil=True, error_model="numpy")(function))
+    try:
+        compiled = _numba.njit(cache=True, nogil=True, error_model="numpy")(function)
+    except RuntimeError:  # no writable cache location: compile in every process instead
+        compiled = _numba.njit(cache=False, nogil=True, error_model="numpy")(function)
+    return cast(KernelT, compiled)

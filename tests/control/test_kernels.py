@@ -108,3 +108,14 @@ def test_construction_compiles_what_the_loop_calls(config_dir: Path) -> None:
         setpoint = task.update(n * DT, controller.out.engaged, controller.out.xc)
         controller.update(np.array([0.0, 0.0, -1.0]), setpoint, DT * (1 + n % 2), adapt=n < 3)
     assert len(kernels.controller_step.signatures) == compiled
+
+
+@pytest.mark.skipif(not jit.JIT_AVAILABLE, reason=f"numba unavailable: {jit.UNAVAILABLE_REASON}")
+def test_a_kernel_without_a_cache_location_is_compiled_uncached() -> None:
+    """A function numba cannot cache (source not in a file, like a read-only install without
+    NUMBA_CACHE_DIR) is still compiled, not refused at import."""
+    namespace: dict[str, object] = {}
+    exec("def twice(x):\n    return 2.0 * x\n", namespace)
+    kernel = jit.njit(namespace["twice"])
+    assert kernel(1.5) == 3.0
+    assert len(kernel.signatures) == 1  # a numba dispatcher, not the plain function
