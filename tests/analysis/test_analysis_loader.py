@@ -11,6 +11,7 @@ import pytest
 from irb6_hil.analysis.loader import LogFormatError, load_log
 from irb6_hil.analysis.metrics import compute_metrics
 from irb6_hil.record import CYCLE_TOPICS
+from irb6_hil.record.codec import quantize
 from irb6_hil.record.signals import COMMAND, CONTROLLER, SENSOR, SUPERVISOR, TIMING
 from irb6_hil.record.synthetic import SyntheticBlock, SyntheticRun, WrittenRun, write_run
 
@@ -38,7 +39,7 @@ def test_loaded_values_equal_what_was_recorded(single_run: WrittenRun) -> None:
     wrench = expected.floats[:, slices["sensor_wrench"]]
     assert np.array_equal(run.channels[SENSOR]["wrench"], np.round(wrench, 3) + 0.0)
     kp = expected.floats[:, slices["ctl_kp"]]
-    assert np.array_equal(run.channels[CONTROLLER]["kp"], np.round(kp, 10) + 0.0)
+    assert np.array_equal(run.channels[CONTROLLER]["kp"], quantize("ctl_kp", kp))
     counts = expected.ints[:, int_slices["sensor_counts"]]
     assert np.array_equal(run.channels[SENSOR]["counts"], counts)
     assert run.channels[SUPERVISOR]["phase"][0] == "approach"

@@ -145,15 +145,27 @@ def test_digest_is_the_crc32_of_the_commanded_motor_velocities() -> None:
 
 
 def test_large_integers_stay_exact() -> None:
-    """A monotonic-clock deadline beyond 2**53 ns (104 days of uptime) is decoded exactly."""
-    floats, ints, scalars = _batch(2)
-    index = SCALAR_ATTRS.index("deadline_ns")
-    big = list(scalars[1])
-    big[index] = 2**53 + 12345
-    scalars[1] = tuple(big)
-    encoder = _encoder(TIMING)
+    """A 19-digit integer beyond 2**53 (a monotonic clock after 104 days) decodes exactly."""
+    layout = ChannelLayout.build([FieldLayout("n", "i", 1, True, 19, 0)])
+    message = (layout.format % (2**53 + 12345,)).encode()
+    decoded = _decode_regular([message, message], layout)
+    assert int(decoded["n"][1]) == 2**53 + 12345
+
+
+def test_clamp_deltas_and_compute_quantum() -> None:
+    """The command before safety is logged as an integer delta in last-digit units of the command
+    after safety (exactly the old field's digits when added back); compute time to 1 us."""
+    floats, ints, scalars = _batch(300, seed=5)
+    encoder = _encoder(COMMAND)
     decoded = _decode_regular(encoder.encode(floats, ints, scalars), encoder.layout)
-    assert int(decoded["deadline"][1]) == 2**53 + 12345
+    raw = np.round(floats[:, FLOAT_SLICES["cmd_motor_raw"]], 3) + 0.0
+    after = decoded["motor"]
+    assert np.array_equal((np.rint(after * 1e3) + decoded["motor_clamp"]) / 1e3, raw)
+    index = SCALAR_ATTRS.index("compute_ns")
+    timed = [(*row[:index], 1_234_567 + k, *row[index + 1 :]) for k, row in enumerate(scalars)]
+    timing = _encoder(TIMING)
+    compute = _decode_regular(timing.encode(floats, ints, timed), timing.layout)["compute"]
+    assert np.array_equal(compute, np.rint((1_234_567 + np.arange(300)) / 1000) * 1000)
 
 
 def test_layout_round_trips_through_channel_metadata() -> None:

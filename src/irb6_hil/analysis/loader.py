@@ -3,7 +3,8 @@
 ``load_log(path_or_paths) -> RunLog``; ``run.channels["/irb6/controller"]["kp"]`` is an (n, 3)
 array, ``run.channels[topic]["t"]`` the time in seconds since the run's first cycle (from the MCAP
 log time, which is the loop clock), ``run.events`` the foxglove.Log events, ``run.gaps`` the lost
-cycles.
+cycles. Signals that are exact functions of logged ones (motor angles, the joint channel, the tool
+velocity, the commands before safety, the deadline) are derived here: see ``record.derived``.
 """
 
 from __future__ import annotations
@@ -22,13 +23,15 @@ import numpy.typing as npt
 
 from irb6_hil.analysis.metrics import MetricsInput
 from irb6_hil.record.decode import loads
+from irb6_hil.record.derived import COMPONENTS as DERIVED_COMPONENTS
+from irb6_hil.record.derived import add_derived
 from irb6_hil.record.mcap_scan import FileScan, LogFormatError, scan_file
 from irb6_hil.record.signals import (
+    ANALYSIS_TOPICS,
     CHANNEL_CLAMPS_KEY,
     CHANNELS,
     COMMAND,
     CONTROLLER,
-    CYCLE_TOPICS,
     EVENTS,
     GAP,
     LOG_ERROR,
@@ -107,7 +110,7 @@ class RunLog:
 
         Channels are aligned on the log time; a cycle missing from any channel is left out.
         """
-        topics = [t for t in (topics or CYCLE_TOPICS) if t in self.channels]
+        topics = [t for t in (topics or ANALYSIS_TOPICS) if t in self.channels]
         if not topics:
             return {}
         stamps = [self.channels[t]["log_time_ns"] for t in topics]
@@ -186,6 +189,11 @@ def short_name(topic: str) -> str:
 
 def components(topic: str, key: str, count: int) -> tuple[str, ...]:
     """Element names of an array field for table columns."""
+    derived = DERIVED_COMPONENTS.get((topic, key))
+    if isinstance(derived, tuple) and len(derived) == count:
+        return derived
+    if derived in ("motors", "joints"):
+        return tuple(f"{str(derived)[0]}{i + 1}" for i in range(count))
     for channel in CHANNELS:
         if channel.topic != topic:
             continue
@@ -268,6 +276,8 @@ def load_log(
             pieces.setdefault(topic, []).append(columns)
     for topic, parts in pieces.items():
         channels[topic] = {k: _concat([p[k] for p in parts]) for k in parts[0]}
+    metadata = _run_metadata(scans[0]) if scans else {}
+    add_derived(channels, metadata.get(META_CONFIG, {}).get("json"))
     starts = [c["log_time_ns"][0] for c in channels.values() if c["log_time_ns"].size]
     t0 = int(channels[TIMING]["log_time_ns"][0]) if channels.get(TIMING, {}).get(
         "log_time_ns", np.zeros(0)).size else int(min(starts, default=0))  # fmt: skip
@@ -284,7 +294,7 @@ def load_log(
     run = RunLog(
         files=[s.path for s in scans],
         channels=channels,
-        metadata=_run_metadata(scans[0]) if scans else {},
+        metadata=metadata,
         attachments=[(a.name, a.media_type, a.data) for a in scans[0].attachments],
         truncated=any(not s.complete for s in scans),
         t0_ns=t0,

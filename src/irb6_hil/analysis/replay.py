@@ -1,8 +1,10 @@
 """Replay a recorded run: its logged sensor and encoder inputs through the controller and safety.
 
-The recorder logs the data path's inputs bit-exact (``/irb6/input``: the driver's wrench and motor
-angles as the two 32-bit halves of each float64, the measured period, the motor flags) next to the
-sensor status and the slot timing, and the operator commands as ``command`` events. Replay serves
+The recorder logs the data path's inputs as the integers they come from (sensor and encoder counts,
+wake-up times in ns) plus, per float, the XOR of its bits with what the drivers' conversion gives
+from those integers (``record.replay_inputs``; layout 1 logged the float64 bits on ``/irb6/input``),
+next to the sensor status, the motor flags and the slot timing, and the operator commands as
+``command`` events. Replay serves
 those inputs through two small drivers to a fresh :class:`~irb6_hil.runtime.cycle.DataPathCycle`,
 cycle by cycle, applying each command between the same two cycles. With the logged configuration
 the motor commands come out bit for bit as logged (checked against the command channel's CRC-32
@@ -38,7 +40,16 @@ from irb6_hil.drivers.base import (
 )
 from irb6_hil.drivers.registry import DriverContext, Drivers
 from irb6_hil.errors import ConfigError, Irb6Error
-from irb6_hil.record.signals import COMMAND, INPUT, SENSOR, TIMING
+from irb6_hil.record.replay_inputs import conversions_at, rebuild_period, rebuild_wrench
+from irb6_hil.record.signals import (
+    COMMAND,
+    INPUT,
+    META_RUN,
+    MOTORS,
+    SENSOR,
+    SENSOR_CONVERSION,
+    TIMING,
+)
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.cycle_api import SlotInfo
 
@@ -69,27 +80,62 @@ class ReplayInputs:
     cycle_index: npt.NDArray[np.int64]
     digest: npt.NDArray[np.int64]  # CRC-32 of the logged motor command
 
+    conversion_scale: FloatArray | None = None  # (n, 6) the sensor's conversion per cycle
+    conversion_offset: FloatArray | None = None
+
     @classmethod
     def from_log(cls, run: RunLog) -> ReplayInputs:
-        """The inputs of ``run``; a ConfigError if the log has no replay channel."""
-        if INPUT not in run.channels:
-            raise ConfigError("this log has no /irb6/input channel: it cannot be replayed")
-        inputs, sensor, timing = run.channels[INPUT], run.channels[SENSOR], run.channels[TIMING]
+        """The inputs of ``run``; a ConfigError if the log has no replay inputs."""
+        if INPUT in run.channels:
+            return cls._from_layout_1(run)
+        sensor, timing = run.channels[SENSOR], run.channels[TIMING]
+        motors = run.channels.get(MOTORS)
+        if "wrench_residual" not in sensor or motors is None or "position" not in motors:
+            version = run.metadata.get(META_RUN, {}).get("layout_version", "?")
+            raise ConfigError(
+                f"this log (layout {version}) has no replay inputs (or no robot configuration "
+                "to convert its encoder counts): it cannot be replayed"
+            )
+        events = [(e.log_time_ns, e.message) for e in run.events if e.name == SENSOR_CONVERSION]
+        scale, offset = conversions_at(sensor["log_time_ns"], events)
+        wake = timing["deadline"] + timing["wake_latency"]
+        return cls(
+            wrench=rebuild_wrench(sensor["counts"], sensor["wrench_residual"], scale, offset),
+            motor_position=motors["position"],
+            motor_flags=motors["flags"],
+            period_s=rebuild_period(wake, timing["period_residual"]),
+            **_logged_as_is(run),
+            conversion_scale=scale,
+            conversion_offset=offset,
+        )
+
+    @classmethod
+    def _from_layout_1(cls, run: RunLog) -> ReplayInputs:
+        """Layout 1 logged the inputs as float64 bits on ``/irb6/input``."""
+        inputs = run.channels[INPUT]
         return cls(
             wrench=_float64(inputs["wrench_bits"], 6),
-            raw=sensor["counts"],
-            sensor_fresh=sensor["fresh"],
-            sensor_status=sensor["status"],
             motor_position=_float64(inputs["motor_position_bits"], 5),
             motor_flags=inputs["flags"],
             period_s=_float64(inputs["period_bits"], 1)[:, 0],
-            deadline_ns=timing["deadline"],
-            wake_latency_ns=timing["wake_latency"],
-            skipped=timing["skipped"],
-            overrun=timing["overrun"],
-            cycle_index=timing["cycle"],
-            digest=run.channels[COMMAND]["digest"],
+            **_logged_as_is(run),
         )
+
+
+def _logged_as_is(run: RunLog) -> dict[str, npt.NDArray[Any]]:
+    """The inputs every layout logs as they were: counts, sensor flags, slot timing, digest."""
+    sensor, timing = run.channels[SENSOR], run.channels[TIMING]
+    return {
+        "raw": sensor["counts"],
+        "sensor_fresh": sensor["fresh"],
+        "sensor_status": sensor["status"],
+        "deadline_ns": timing["deadline"],
+        "wake_latency_ns": timing["wake_latency"],
+        "skipped": timing["skipped"],
+        "overrun": timing["overrun"],
+        "cycle_index": timing["cycle"],
+        "digest": run.channels[COMMAND]["digest"],
+    }
 
 
 class _ReplayClock:
@@ -126,6 +172,14 @@ class ReplayForceSensor(ForceSensor):
 
     def _tare(self) -> None:
         pass  # the logged wrench already contains the tare of the original run
+
+    @property
+    def conversion(self) -> tuple[FloatArray, FloatArray]:
+        """The logged (scale, offset) of this cycle, so that the replay's own log stays small."""
+        scale, offset = self._inputs.conversion_scale, self._inputs.conversion_offset
+        if scale is None or offset is None:
+            return np.zeros(6), np.zeros(6)
+        return scale[self.index], offset[self.index]
 
 
 class ReplayActuator(Actuator):

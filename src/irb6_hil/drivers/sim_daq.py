@@ -116,6 +116,13 @@ class SimDaqForceSensor(ForceSensor):
             self._world.remove_listener(self._outputs)
             self._outputs = None
 
+    @property
+    def conversion(self) -> tuple[FloatArray, FloatArray]:
+        """``(scale, offset)``: the wrench is ``counts_to_wrench(raw, scale, offset)`` (the recorder
+        logs the counts and recomputes the floats; the signs are +-1, so folding them into the
+        scale gives the same bits as ``raw * units_per_count * signs``)."""
+        return self._units_per_count * self._signs, self._offset
+
     def _convert(self) -> IntArray:
         """One conversion of all six channels."""
         assert self._outputs is not None

@@ -168,10 +168,13 @@ def channel_layout(channel: ChannelSpec, layout: RecordLayout) -> ChannelLayout:
     """The byte layout of a per-cycle channel for this robot layout."""
     return ChannelLayout.build(
         [
-            FieldLayout(f.key, f.kind, layout.size(f.size), f.size is None, f.width, f.decimals)
+            FieldLayout(
+                f.key, f.kind, layout.size(f.size), f.size is None, f.width,
+                f.decimals if f.kind == "f" else 0,
+            )
             for f in channel.fields
         ]
-    )
+    )  # fmt: skip
 
 
 def json_schema(channel: ChannelSpec, layout: RecordLayout) -> bytes:
@@ -180,6 +183,8 @@ def json_schema(channel: ChannelSpec, layout: RecordLayout) -> bytes:
     for f in channel.fields:
         unit = f" [{f.unit}]" if f.unit else ""
         item: dict[str, Any] = dict(_ITEM_TYPES[f.kind])
+        if f.delta_of is not None:  # null where either command was not finite
+            item = {"type": ["integer", "null"]}
         if f.size is None:
             properties[f.key] = dict(item, description=f.description + unit)
         else:
@@ -240,8 +245,10 @@ class ChannelEncoder:
             regular &= np.all((values > low) & (values < high), axis=1)
             if fl.kind == "f":
                 float_cols.append(values)
-            else:
-                int_cols.append(values.astype(np.int64))
+            elif values.dtype == np.int64:
+                int_cols.append(values)
+            else:  # a delta of floats; rows with NaN are irregular and written as JSON
+                int_cols.append(np.where(np.isfinite(values), values, 0.0).astype(np.int64))
         for column in str_cols:
             regular &= np.array([s is not None for s in column], dtype=bool)
         f_rows = np.hstack(float_cols).tolist() if float_cols else [[]] * n
@@ -269,11 +276,15 @@ class ChannelEncoder:
             block = np.ascontiguousarray(floats[:, self._float_slices[spec.digest_of]])
             raw = block.view(np.uint8).reshape(n, -1)
             return np.array([zlib.crc32(raw[r]) for r in range(n)], dtype=np.int64)[:, None]
+        if spec.delta_of is not None:  # NaN or huge: outside the limits, so the row is irregular
+            return _delta(floats[:, self._float_slices[spec.attr]],
+                          floats[:, self._float_slices[spec.delta_of]], spec.decimals)  # fmt: skip
         if fl.kind == "i":
             if not fl.scalar:
                 return ints[:, self._int_slices[spec.attr]]
             index = SCALAR_ATTRS.index(spec.attr)
-            return np.array([row[index] for row in scalars], dtype=np.int64)[:, None]
+            values_i = np.array([row[index] for row in scalars], dtype=np.int64)[:, None]
+            return _to_quantum(values_i, spec.quantum)
         if fl.scalar:
             index = SCALAR_ATTRS.index(spec.attr)
             values = np.array([row[index] for row in scalars], dtype=np.float64)[:, None]
@@ -317,17 +328,42 @@ class ChannelEncoder:
         if spec.digest_of is not None:
             row = np.ascontiguousarray(floats[r, self._float_slices[spec.digest_of]])
             return zlib.crc32(row.data)
+        if spec.delta_of is not None:
+            delta = _delta(
+                floats[r : r + 1, self._float_slices[spec.attr]],
+                floats[r : r + 1, self._float_slices[spec.delta_of]],
+                spec.decimals,
+            )
+            return [int(v) if math.isfinite(v) else None for v in delta[0]]  # fmt: skip
         if fl.scalar:
             value = scalar_row[SCALAR_ATTRS.index(spec.attr)]
             if fl.kind == "s":
                 return str(value)
             if fl.kind == "i":
-                return int(value)
+                return int(_to_quantum(np.array([[int(value)]]), spec.quantum)[0, 0])
             return _finite_or_none(round(float(value), fl.decimals))
         if fl.kind == "i":
             return [int(v) for v in ints[r, self._int_slices[spec.attr]]]
         row = np.round(floats[r, self._float_slices[spec.attr]], fl.decimals) + 0.0
         return [_finite_or_none(float(v)) for v in row]
+
+
+def _delta(minuend: FloatArray, subtrahend: FloatArray, decimals: int) -> FloatArray:
+    """``round(minuend) - round(subtrahend)`` in units of ``10**-decimals`` (NaN stays NaN)."""
+    scale = 10.0**decimals
+    with np.errstate(invalid="ignore"):
+        delta: FloatArray = np.rint(minuend * scale) - np.rint(subtrahend * scale)
+    return delta
+
+
+def _to_quantum(values: IntArray, quantum: int) -> IntArray:
+    """Integers rounded to the nearest multiple of ``quantum`` (halves away from zero)."""
+    if quantum == 1:
+        return values
+    half = quantum // 2
+    rounded: IntArray = np.where(values >= 0, (values + half) // quantum,
+                                 -((-values + half) // quantum)) * quantum  # fmt: skip
+    return rounded
 
 
 def _finite_or_none(value: float) -> float | None:

@@ -76,7 +76,7 @@ class RecordLayout:
                 if spec.size is None or spec.digest_of is not None:
                     continue
                 n = self.size(spec.size)
-                if spec.kind == "f":
+                if spec.kind == "f" or spec.delta_of is not None:  # a delta of two float arrays
                     float_slices[spec.attr] = slice(n_float, n_float + n)
                     n_float += n
                 else:
@@ -107,15 +107,12 @@ class CycleRecord:
     sensor_wrench: FloatArray = field(default_factory=_zeros)  # (6,) filtered, base frame
     sensor_fresh: bool = False
     sensor_status: int = 0
-    # motors and joints
-    motor_position: FloatArray = field(default_factory=_zeros)  # (n_motors,) rad
+    # motors (angles and joint states are derived from the counts by the loader)
     motor_velocity: FloatArray = field(default_factory=_zeros)  # (n_motors,) rad/s
     motor_counts: IntArray = field(default_factory=_izeros)  # (n_motors,) encoder counts
-    joint_position: FloatArray = field(default_factory=_zeros)  # (n_joints,) rad
-    joint_velocity: FloatArray = field(default_factory=_zeros)  # (n_joints,) rad/s
+    motor_flags: IntArray = field(default_factory=_izeros)  # (3,) fresh, enabled, fault
     # Cartesian tool state
     tool_position: FloatArray = field(default_factory=_zeros)  # (3,) m
-    tool_velocity: FloatArray = field(default_factory=_zeros)  # (3,) m/s
     # controller internals, one entry per Cartesian axis
     ctl_e: FloatArray = field(default_factory=_zeros)
     ctl_e_dot: FloatArray = field(default_factory=_zeros)
@@ -137,8 +134,8 @@ class CycleRecord:
     cmd_motor_raw: FloatArray = field(default_factory=_zeros)  # (n_motors,) rad/s
     cmd_motor: FloatArray = field(default_factory=_zeros)  # (n_motors,) rad/s, sent to drives
     safety_clamps: int = 0  # bitmask, bit i = RecordLayout.clamp_names[i]
-    # timing: SlotInfo (period_s is not stored: it is (wake - previous wake) / 1e9, and
-    # wake = deadline_ns + wake_latency_ns) plus the measured compute time
+    # timing: SlotInfo plus the measured compute time. The deadline is the log time (the loader
+    # fills it in); the period is (wake - previous wake) / 1e9 with wake = deadline + latency.
     cycle_index: int = 0
     log_time_ns: int = 0  # loop clock; the MCAP log time of every message of this cycle
     deadline_ns: int = 0
@@ -149,11 +146,11 @@ class CycleRecord:
     # supervisor
     supervisor_state: str = "IDLE"
     task_phase: str = ""
-    # replay inputs, bit-exact: float64 values viewed as int32 pairs (see signals.INPUT)
-    in_wrench_bits: IntArray = field(default_factory=_izeros)  # (12,)
-    in_motor_position_bits: IntArray = field(default_factory=_izeros)  # (10,)
-    in_period_bits: IntArray = field(default_factory=_izeros)  # (2,)
-    in_flags: IntArray = field(default_factory=_izeros)  # (3,) fresh, enabled, fault
+    # replay inputs: the XOR of the driver's float64 bits with what drivers.conversion
+    # recomputes from the logged integers, as int32 halves (zero when the driver computed that)
+    sensor_wrench_residual: IntArray = field(default_factory=_izeros)  # (12,)
+    motor_position_residual: IntArray = field(default_factory=_izeros)  # (2 n_motors,)
+    period_residual: IntArray = field(default_factory=_izeros)  # (2,)
 
     @classmethod
     def allocate(cls, layout: RecordLayout) -> CycleRecord:

@@ -28,14 +28,17 @@ NAMESPACE = "/irb6"
 # Per-cycle channels, one message each per cycle, written in this order.
 SENSOR = f"{NAMESPACE}/sensor"
 MOTORS = f"{NAMESPACE}/motors"
-JOINTS = f"{NAMESPACE}/joints"
 CARTESIAN = f"{NAMESPACE}/cartesian"
 CONTROLLER = f"{NAMESPACE}/controller"
 SETPOINT = f"{NAMESPACE}/setpoint"
 COMMAND = f"{NAMESPACE}/command"
 TIMING = f"{NAMESPACE}/timing"
 SUPERVISOR = f"{NAMESPACE}/supervisor"
-INPUT = f"{NAMESPACE}/input"  # the data path's inputs, bit-exact, for replay
+
+# Derived by the loader from the motor channel (logged as a channel up to layout 1).
+JOINTS = f"{NAMESPACE}/joints"
+INPUT = f"{NAMESPACE}/input"  # layout 1 only: the data path's inputs as float64 bits
+SENSOR_CONVERSION = "sensor_conversion"  # event name: the force sensor's (scale, offset) as JSON
 
 # Sparse channels.
 EVENTS = f"{NAMESPACE}/events"  # foxglove.Log: trips, state changes, operator commands
@@ -47,7 +50,7 @@ META_CONFIG = "config"  # the resolved configuration as JSON under key "json"
 CHANNEL_LAYOUT_KEY = "irb6.layout"  # channel metadata: the fixed-width layout of its messages
 CHANNEL_SLOT_KEY = "irb6.cycle_slot"  # channel metadata: position within a cycle's messages
 CHANNEL_CLAMPS_KEY = "irb6.clamp_bits"  # command channel metadata: bit i -> clamp name
-LAYOUT_VERSION = "1"
+LAYOUT_VERSION = "2"
 
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
@@ -73,6 +76,9 @@ class FieldSpec:
     description: str = ""
     components: tuple[str, ...] = ()  # element names for export columns; default 0, 1, ...
     digest_of: str | None = None  # integer CRC-32 of this attribute's float64 bytes
+    # an integer: round(attr) - round(delta_of) in units of 10**-decimals (attr is a float array)
+    delta_of: str | None = None
+    quantum: int = 1  # an integer rounded to a multiple of this
 
 
 @dataclass(frozen=True, slots=True)
@@ -120,43 +126,49 @@ CHANNELS: tuple[ChannelSpec, ...] = (
         _i("counts", "sensor_counts", 6, 7, "counts", "raw sensor counts (replay input)", WRENCH),
         _i("fresh", "sensor_fresh", None, 1, "bool", "1 if a new sample arrived this cycle"),
         _i("status", "sensor_status", None, 10, "bits", "sensor status/error bits"),
+        _i("wrench_residual", "sensor_wrench_residual", 12, 11, "xor bits",
+           "the driver's float64 wrench (sensor frame) XOR counts_to_wrench(counts, conversion), "
+           "int32 halves; 0 when the driver computed exactly that (replay input)"),
     )),
     ChannelSpec(MOTORS, "irb6.Motors", "Motor state read from the drives", (
-        _f("position", "motor_position", "motors", 10, 4, RAD, "motor shaft angle"),
         _f("velocity", "motor_velocity", "motors", 8, 3, RADS, "motor shaft velocity"),
         _i("counts", "motor_counts", "motors", 11, "counts", "encoder counts (replay input)"),
-    )),
-    ChannelSpec(JOINTS, "irb6.Joints", "Joint state from the motor map", (
-        _f("position", "joint_position", "joints", 10, 6, RAD, "joint angle"),
-        _f("velocity", "joint_velocity", "joints", 8, 4, RADS, "joint velocity"),
+        _i("position_residual", "motor_position_residual", 10, 11, "xor bits",
+           "the driver's float64 motor angles XOR counts / counts_per_rad, int32 halves; 0 when "
+           "the driver computed exactly that (replay input)"),
+        _i("flags", "motor_flags", 3, 1, "bool", "feedback fresh, drives enabled, fault",
+           ("fresh", "enabled", "fault")),
     )),
     ChannelSpec(CARTESIAN, "irb6.Cartesian", "Tool state in the base frame (forward kinematics)", (
-        _f("position", "tool_position", 3, 10, 6, M, "tool position", XYZ),
-        _f("velocity", "tool_velocity", 3, 8, 5, MS, "tool velocity", XYZ),
+        _f("position", "tool_position", 3, 9, 6, M, "tool position", XYZ),
     )),
     ChannelSpec(CONTROLLER, "irb6.Controller", "Per-axis adaptive impedance controller internals", (
         _f("e", "ctl_e", 3, 8, 3, N, "force error e = fR - F (eq 5)", XYZ),
         _f("e_dot", "ctl_e_dot", 3, 8, 1, "N/s", "filtered derivative of e", XYZ),
         _f("em", "ctl_em", 3, 8, 3, N, "reference model output em (eq 11)", XYZ),
         _f("em_dot", "ctl_em_dot", 3, 8, 1, "N/s", "reference model derivative", XYZ),
-        _f("q", "ctl_q", 3, 8, 3, N, "adaptation signal q", XYZ),
-        _f("f", "ctl_f", 3, 10, 7, M, "adaptive offset f(t)", XYZ),
-        _f("kp", "ctl_kp", 3, 14, 10, "m/N", "adaptive proportional gain kp(t)", XYZ),
-        _f("kd", "ctl_kd", 3, 15, 11, "m s/N", "adaptive derivative gain kd(t)", XYZ),
-        _f("xR", "ctl_xr", 3, 10, 7, M, "reference position xR (eq 9)", XYZ),
-        _f("xC", "ctl_xc", 3, 10, 7, M, "commanded position xC (impedance filter, eq 3)", XYZ),
+        _f("q", "ctl_q", 3, 8, 2, N, "adaptation signal q", XYZ),
+        _f("f", "ctl_f", 3, 9, 6, M, "adaptive offset f(t)", XYZ),
+        _f("kp", "ctl_kp", 3, 12, 9, "m/N", "adaptive proportional gain kp(t)", XYZ),
+        _f("kd", "ctl_kd", 3, 13, 10, "m s/N", "adaptive derivative gain kd(t)", XYZ),
+        _f("xR", "ctl_xr", 3, 9, 6, M, "reference position xR (eq 9)", XYZ),
+        _f("xC", "ctl_xc", 3, 9, 6, M, "commanded position xC (impedance filter, eq 3)", XYZ),
         _i("engaged", "ctl_engaged", 3, 1, "bool", "axis in force control (contact)", XYZ),
     )),
     ChannelSpec(SETPOINT, "irb6.Setpoint", "Task setpoint of this cycle", (
-        _f("position", "setpoint_position", 3, 10, 7, M, "free-space path position f0(t)", XYZ),
+        _f("position", "setpoint_position", 3, 9, 6, M, "free-space path position f0(t)", XYZ),
         _f("force", "setpoint_force", 3, 8, 3, N, "force setpoint fR", XYZ),
     )),
     ChannelSpec(COMMAND, "irb6.Command", "Commands before and after the safety pipeline", (
-        _f("cartesian_raw", "cmd_cartesian_raw", 3, 8, 5, MS,
-           "Cartesian velocity command before safety", XYZ),
         _f("cartesian", "cmd_cartesian", 3, 8, 5, MS, "Cartesian velocity after safety", XYZ),
-        _f("motor_raw", "cmd_motor_raw", "motors", 8, 3, RADS, "motor velocity before safety"),
         _f("motor", "cmd_motor", "motors", 8, 3, RADS, "motor velocity sent to the drives"),
+        FieldSpec("cartesian_clamp", "cmd_cartesian_raw", "i", 3, 7, 5, "1e-5 m/s",
+                  "what safety took off the Cartesian command: before minus after, in units of "
+                  "the last logged digit (0 unless clamped or stopping)", XYZ,
+                  delta_of="cmd_cartesian"),
+        FieldSpec("motor_clamp", "cmd_motor_raw", "i", "motors", 7, 3, "1e-3 rad/s",
+                  "what safety took off the motor command: before minus after, in units of the "
+                  "last logged digit", delta_of="cmd_motor"),
         _i("clamps", "safety_clamps", None, 10, "bits", "active clamps, bit i: see metadata"),
         FieldSpec("digest", "cmd_motor", "i", None, 10, 0, "crc32",
                   "CRC-32 of the float64 bytes of motor (bit-exact replay check)",
@@ -164,32 +176,25 @@ CHANNELS: tuple[ChannelSpec, ...] = (
     )),
     ChannelSpec(TIMING, "irb6.Timing", "Scheduler timing of this cycle", (
         _i("cycle", "cycle_index", None, 12, "", "cycle index since start"),
-        _i("deadline", "deadline_ns", None, 19, NS, "absolute slot start, monotonic clock"),
         _i("wake_latency", "wake_latency_ns", None, 10, NS, "wake-up time minus deadline"),
-        _i("compute", "compute_ns", None, 10, NS, "time spent in the cycle's work"),
+        FieldSpec("compute", "compute_ns", "i", None, 10, 0, NS,
+                  "time spent in the cycle's work (to 1 us)", quantum=1000),
         _i("skipped", "skipped_slots", None, 6, "", "whole slots skipped before this one"),
         _i("overrun", "overrun", None, 1, "bool", "previous cycle missed this slot's deadline"),
+        _i("period_residual", "period_residual", 2, 11, "xor bits",
+           "the scheduler's float64 period XOR (wake - previous wake) / 1e9 (replay input)"),
     )),
     ChannelSpec(SUPERVISOR, "irb6.Supervisor", "Supervisor state and task phase", (
         FieldSpec("state", "supervisor_state", "s", None, 12, 0, "",
                   "IDLE, RUNNING, STOPPING or FAULT"),
         FieldSpec("phase", "task_phase", "s", None, 16, 0, "", "task phase name"),
     )),
-    ChannelSpec(INPUT, "irb6.Input", "What the data path read this cycle, bit-exact (replay)", (
-        # Each float64 as its two 32-bit halves (int32, native byte order): exact, and within
-        # the fixed-width integer fields. Five motors (the IRb 6) give ten halves.
-        _i("wrench_bits", "in_wrench_bits", 12, 11, "float64 halves",
-           "the driver's wrench in the sensor frame, IEEE-754 bits as int32 pairs"),
-        _i("motor_position_bits", "in_motor_position_bits", 10, 11, "float64 halves",
-           "the driver's motor angles, IEEE-754 bits as int32 pairs"),
-        _i("period_bits", "in_period_bits", 2, 11, "float64 halves", "the measured period"),
-        _i("flags", "in_flags", 3, 1, "bool", "motor feedback fresh, drives enabled, fault",
-           ("fresh", "enabled", "fault")),
-    )),
 )
 # fmt: on
 
 CYCLE_TOPICS: tuple[str, ...] = tuple(channel.topic for channel in CHANNELS)
+# What a loaded run has per cycle: the file's channels and the derived joint channel.
+ANALYSIS_TOPICS: tuple[str, ...] = (SENSOR, MOTORS, JOINTS, *CYCLE_TOPICS[2:])
 
 # foxglove.Log levels (the schema's enum)
 LOG_UNKNOWN, LOG_DEBUG, LOG_INFO, LOG_WARNING, LOG_ERROR, LOG_FATAL = 0, 1, 2, 3, 4, 5

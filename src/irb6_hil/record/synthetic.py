@@ -139,19 +139,15 @@ class SyntheticRun:
         xr = path + f + kp * e + kd * e_dot
         xc = _lowpass(xr, 0.3)
         tool = _lowpass(xc, 0.5) + rng.normal(size=(n, 3)) * 2e-7
-        tool_v = np.gradient(tool, dt, axis=0)
         cart_cmd = np.gradient(xc, dt, axis=0) + 5.0 * (xc - tool)
         mix = np.linspace(-150.0, 150.0, self.layout.n_motors * 3).reshape(3, -1)  # rad/m
         motor_v_cmd = cart_cmd @ mix
         motor_pos = np.cumsum(motor_v_cmd, axis=0) * dt + 1.0
         enc = np.rint(motor_pos * COUNTS_PER_RAD).astype(np.int64)
         motor_pos_m = enc / COUNTS_PER_RAD
-        joints = motor_pos_m[:, : self.layout.n_joints] / 50.0
         values = {
-            "sensor_wrench": wrench, "motor_position": motor_pos_m,
-            "motor_velocity": np.gradient(motor_pos_m, dt, axis=0),
-            "joint_position": joints, "joint_velocity": np.gradient(joints, dt, axis=0),
-            "tool_position": tool, "tool_velocity": tool_v, "ctl_e": e, "ctl_e_dot": e_dot,
+            "sensor_wrench": wrench, "motor_velocity": np.gradient(motor_pos_m, dt, axis=0),
+            "tool_position": tool, "ctl_e": e, "ctl_e_dot": e_dot,
             "ctl_em": em, "ctl_em_dot": em_dot, "ctl_q": q, "ctl_f": f, "ctl_kp": kp,
             "ctl_kd": kd, "ctl_xr": xr, "ctl_xc": xc, "setpoint_position": path,
             "setpoint_force": fr, "cmd_cartesian_raw": cart_cmd,
@@ -164,11 +160,12 @@ class SyntheticRun:
         ints = np.zeros((n, self._n_int), dtype=np.int64)
         int_values = {"sensor_counts": counts, "motor_counts": enc,
                       "ctl_engaged": np.outer(engaged, [0, 0, 1]).astype(np.int64),
-                      # replay inputs: the same signals as int32 halves of their float64 bits
-                      "in_wrench_bits": wrench.view(np.int32).astype(np.int64),
-                      "in_motor_position_bits": motor_pos_m.view(np.int32).astype(np.int64),
-                      "in_period_bits": np.tile(np.array([dt]).view(np.int32), (n, 1)),
-                      "in_flags": np.tile([1, 1, 0], (n, 1))}  # fmt: skip
+                      "motor_flags": np.tile([1, 1, 0], (n, 1)),
+                      # replay residuals: zero, as from drivers that convert counts as
+                      # drivers.conversion does
+                      "sensor_wrench_residual": np.zeros((n, 12), dtype=np.int64),
+                      "motor_position_residual": np.zeros((n, 10), dtype=np.int64),
+                      "period_residual": np.zeros((n, 2), dtype=np.int64)}  # fmt: skip
         for name, s in self._int_slices.items():
             ints[:, s] = int_values[name]
         deadline = self.t0_ns + i * self.period_ns

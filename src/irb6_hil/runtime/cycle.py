@@ -35,6 +35,7 @@ from irb6_hil.drivers.faults import FaultInjector
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import ControlInputError, DriverError, Irb6Error, SafetyTrip
 from irb6_hil.record import CycleRecord, Recorder, RecordLayout
+from irb6_hil.record.replay_inputs import InputResiduals
 from irb6_hil.robot.position_loop import PositionLoop
 from irb6_hil.runtime.cycle_api import SlotInfo
 from irb6_hil.runtime.task_metrics import TaskMetricsTrace
@@ -118,11 +119,7 @@ class DataPathCycle:
         self._motor_command_raw = np.zeros(5)
         self._counts_per_rad = robot.motors.encoder_counts_per_rev / (2.0 * math.pi)
         self._counts_f = np.zeros(5)
-        self._joint_velocity = np.zeros(5)
-        self._tool_velocity = np.zeros(3)
-        self._task_buf = np.zeros(5)
-        self._jac_buf = self._kinematics.new_jacobian_buffer()
-        self._period_buf = np.zeros(1)
+        self._inputs = InputResiduals(robot.motors.encoder_counts_per_rev)
         self._force = np.zeros(3)
         capacity = math.ceil(expected_duration_s(config) / self.period_s)
         self.metrics_trace = TaskMetricsTrace(capacity)
@@ -443,27 +440,19 @@ class DataPathCycle:
         rec.sensor_wrench[3:] = self.estimator.moment_n_m
         rec.sensor_fresh = bool(sample.fresh)
         rec.sensor_status = int(sample.status)
-        rec.motor_position[:] = motors.position_rad
         rec.motor_velocity[:] = motors.velocity_rad_s
         np.rint(motors.position_rad * self._counts_per_rad, out=self._counts_f)
         rec.motor_counts[:] = self._counts_f
-        rec.joint_position[:] = self._joints
-        self._motor_map.motor_to_joint_velocity_into(
-            self._joints, motors.velocity_rad_s, self._joint_velocity
-        )
-        rec.joint_velocity[:] = self._joint_velocity
-        self._kinematics.evaluate_into(self._joints, self._task_buf, self._jac_buf)
-        np.matmul(self._jac_buf[:3], self._joint_velocity, out=self._tool_velocity)
+        rec.motor_flags[0] = motors.fresh
+        rec.motor_flags[1] = motors.enabled
+        rec.motor_flags[2] = motors.fault
         rec.tool_position[:] = self._tool
-        rec.tool_velocity[:] = self._tool_velocity
-        # Replay inputs, bit-exact: the float64 values the data path consumed, as int32 halves.
-        rec.in_wrench_bits[:] = np.asarray(sample.wrench, dtype=np.float64).view(np.int32)
-        rec.in_motor_position_bits[:] = np.asarray(motors.position_rad, np.float64).view(np.int32)
-        self._period_buf[0] = slot.period_s
-        rec.in_period_bits[:] = self._period_buf.view(np.int32)
-        rec.in_flags[0] = motors.fresh
-        rec.in_flags[1] = motors.enabled
-        rec.in_flags[2] = motors.fault
+        # Replay inputs: the XOR of the floats the data path consumed with what the logged
+        # integers give (zero for our drivers); joint and tool velocities the loader derives.
+        sensor = self.drivers.force_sensor if self.drivers is not None else None
+        self._inputs.fill(
+            rec, recorder, sensor, sample.wrench, motors.position_rad, slot.period_s, slot.wake_ns
+        )
         rec.ctl_e[:] = out.e
         rec.ctl_e_dot[:] = out.e_dot
         rec.ctl_em[:] = out.em

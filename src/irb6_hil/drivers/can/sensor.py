@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from irb6_hil.drivers.base import ForceSample, ForceSensor, SensorStatus
+from irb6_hil.drivers.base import FloatArray, ForceSample, ForceSensor, SensorStatus
 from irb6_hil.drivers.can import frames
 from irb6_hil.drivers.can.link import CanLink
 from irb6_hil.drivers.config import CanConfig, SensorConfig
@@ -101,6 +101,11 @@ class CanForceSensor(ForceSensor):
         )
         self._seen_counters = counters
         return raw, fresh
+
+    @property
+    def conversion(self) -> tuple[FloatArray, FloatArray]:
+        """``(scale, offset)``: the wrench is ``counts_to_wrench(raw, scale, offset)``."""
+        return self._scale, self._offset
 
     def _read(self) -> ForceSample:
         raw, fresh = self._raw()

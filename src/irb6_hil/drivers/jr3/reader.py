@@ -99,6 +99,11 @@ class Jr3Reader:
         self._unchanged = 0
         self._reasons = _Reasons()
 
+    @property
+    def scale(self) -> FloatArray:
+        """N (or N m) per count and sign, per axis: the wrench is ``raw * scale``."""
+        return self._scale
+
     def _scale_for(self, full_scale: FloatArray) -> FloatArray:
         return full_scale / layout.COUNTS_FULL_SCALE * self._signs
 

@@ -10,7 +10,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from irb6_hil.drivers.base import ClockNs, ForceSample, ForceSensor
+import numpy as np
+
+from irb6_hil.drivers.base import ClockNs, FloatArray, ForceSample, ForceSensor
 from irb6_hil.drivers.jr3 import layout
 from irb6_hil.drivers.jr3.emulation import Jr3Emulator
 from irb6_hil.drivers.jr3.layout import WordMemory
@@ -24,6 +26,7 @@ if TYPE_CHECKING:
 
 PCI_DEVICES = Path("/sys/bus/pci/devices")
 JR3_PCI_VENDOR = "1762"
+_NO_OFFSET = np.zeros(6)
 
 
 class Jr3ForceSensor(ForceSensor):
@@ -46,6 +49,12 @@ class Jr3ForceSensor(ForceSensor):
         self._reader = Jr3Reader(memory, drivers.jr3, drivers.sensor, poll, self._clock)
         self._reader.start()
         self._set_full_scale(self._reader.full_scale)
+
+    @property
+    def conversion(self) -> tuple[FloatArray, FloatArray]:
+        """``(scale, offset)`` of ``counts_to_wrench``; the DSP applies the offsets itself."""
+        scale = self._reader.scale if self._reader is not None else np.zeros(6)
+        return scale, _NO_OFFSET
 
     def _read(self) -> ForceSample:
         assert self._reader is not None

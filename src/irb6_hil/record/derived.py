@@ -1,0 +1,111 @@
+"""Signals the loader derives from logged ones instead of reading them from the file (layout 2).
+
+Each is an exact function of fields the log keeps at the same or a finer resolution, so the
+analyst's arrays are what layout 1 logged (to within the old field's last digit):
+
+* ``/irb6/motors`` position: the encoder counts through the drivers' own conversion with the logged
+  XOR residual applied, i.e. the driver's float64 bit for bit;
+* ``/irb6/joints`` position and velocity: the motor map of those angles and of the logged motor
+  velocities (``robot.motors.MotorMap``, vectorised);
+* ``/irb6/cartesian`` velocity: the task Jacobian of the joint angles times the joint velocities;
+* ``/irb6/command`` cartesian_raw and motor_raw: the command after safety plus what safety took
+  off (logged in units of the last digit, so the sum is the old field exactly);
+* ``/irb6/timing`` deadline: the message log time, which the loop sets to the deadline.
+
+The robot geometry comes from the resolved configuration in the log's metadata; a log without one
+(or with one this version cannot read) gets only the last two.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from irb6_hil.drivers.conversion import counts_per_rad
+from irb6_hil.record.replay_inputs import rebuild_motor_position
+from irb6_hil.record.signals import CARTESIAN, CHANNELS, COMMAND, JOINTS, MOTORS, TIMING, XYZ
+
+Columns = dict[str, npt.NDArray[Any]]
+# delta field -> (field after safety, derived field before safety)
+RAW_COMMANDS = {
+    "cartesian_clamp": ("cartesian", "cartesian_raw"),
+    "motor_clamp": ("motor", "motor_raw"),
+}
+# element names of derived array fields: "motors", "joints" (m1.., j1..) or explicit names
+COMPONENTS: dict[tuple[str, str], str | tuple[str, ...]] = {
+    (MOTORS, "position"): "motors",
+    (JOINTS, "position"): "joints",
+    (JOINTS, "velocity"): "joints",
+    (CARTESIAN, "velocity"): XYZ,
+    (COMMAND, "cartesian_raw"): XYZ,
+    (COMMAND, "motor_raw"): "motors",
+}
+
+
+def _decimals(topic: str, key: str) -> int:
+    for channel in CHANNELS:
+        for spec in channel.fields:
+            if channel.topic == topic and spec.key == key:
+                return spec.decimals
+    raise KeyError(f"{topic} has no field {key}")
+
+
+def robot_model(config_json: str | None) -> Any:
+    """``RobotConfig`` of the logged configuration, or None."""
+    if not config_json:
+        return None
+    from irb6_hil.robot.config import RobotConfig
+
+    try:
+        robot = json.loads(config_json).get("robot", {})
+        return RobotConfig.model_validate_json(json.dumps(robot))  # JSON mode: lists as tuples
+    except (ValueError, TypeError, AttributeError):
+        return None
+
+
+def add_derived(channels: dict[str, Columns], config_json: str | None) -> None:
+    """Add the derived columns (and the joint channel) to ``channels`` in place."""
+    _raw_commands(channels.get(COMMAND))
+    timing = channels.get(TIMING)
+    if timing is not None and "deadline" not in timing:
+        timing["deadline"] = timing["log_time_ns"].copy()
+    motors = channels.get(MOTORS)
+    robot = robot_model(config_json)
+    if motors is None or robot is None or "position_residual" not in motors:
+        return
+    if "position" not in motors:
+        per_rad = counts_per_rad(robot.motors.encoder_counts_per_rev)
+        motors["position"] = rebuild_motor_position(
+            motors["counts"], motors["position_residual"], per_rad
+        )
+    from irb6_hil.robot.kinematics import Kinematics
+    from irb6_hil.robot.motors import MotorMap
+
+    motor_map = MotorMap(robot)
+    if JOINTS not in channels:
+        with np.errstate(invalid="ignore"):  # NaN angles stay NaN
+            q = motor_map.motors_to_joints(motors["position"])
+            qdot = motor_map.motor_to_joint_velocity(q, motors["velocity"])
+        channels[JOINTS] = {"position": q, "velocity": qdot, "log_time_ns": motors["log_time_ns"]}
+    cartesian = channels.get(CARTESIAN)
+    if cartesian is not None and "velocity" not in cartesian:
+        joints = channels[JOINTS]
+        take = np.searchsorted(joints["log_time_ns"], cartesian["log_time_ns"])
+        take = np.minimum(take, max(joints["log_time_ns"].size - 1, 0))
+        jac = Kinematics(robot).jacobian(joints["position"][take])
+        cartesian["velocity"] = np.einsum("nij,nj->ni", jac[:, :3], joints["velocity"][take])
+
+
+def _raw_commands(command: Columns | None) -> None:
+    if command is None:
+        return
+    for delta_key, (after_key, raw_key) in RAW_COMMANDS.items():
+        if delta_key not in command or raw_key in command:
+            continue
+        scale = 10.0 ** _decimals(COMMAND, after_key)
+        with np.errstate(invalid="ignore"):
+            digits = np.rint(command[after_key] * scale) + command[delta_key]
+        command[raw_key] = digits / scale
