@@ -198,55 +198,51 @@ def _detect_contact(  # noqa: PLR0917 (a kernel: positional on the hot path)
 
 
 @njit
-def _axis_step(  # noqa: PLR0917 (a kernel: positional on the hot path)
-    x: FloatArray,
-    flags: BoolArray,
-    below: IntArray,
-    c: FloatArray,
-    i: int,
-    force: float,
-    path: float,
-    path_velocity: float,
-    axis_on: bool,
-    force_setpoint: float,
-    dt: float,
-    adapt: bool,
-) -> None:
-    """One control cycle of axis ``i`` (the module docstring of controller.py has the steps)."""
-    _condition_force(x, flags, c, i, force)
-    contact = _detect_contact(x, flags, below, c, i, axis_on)
+def _engagement(  # noqa: PLR0917 (a kernel: positional on the hot path)
+    x: FloatArray, flags: BoolArray, c: FloatArray, i: int, axis_on: bool, contact: bool,
+    path: float, path_velocity: float,
+) -> tuple[bool, bool]:  # fmt: skip
+    """Engage axis ``i`` at first contact, release it when its force mode ends: (engaged, new)."""
     engaged = flags[ENGAGED, i]
     newly_engaged = axis_on and contact and not engaged
     if engaged and not axis_on:
         # Force control ends: re-base the filter on the task's path, xC continuous.
         x[D, i] = x[XC, i] - path
         x[D_DOT, i] = x[XC_DOT, i] - path_velocity
+    if newly_engaged:
+        # First contact: freeze f(0) and start the adaptation from it, zero integrals.
+        x[FROZEN, i] = path
+        _engage_adaptation(x, c, i, path)
     engaged = (engaged and axis_on) or newly_engaged
     flags[ENGAGED, i] = engaged
-    mask = 1.0 if engaged else 0.0
+    return engaged, newly_engaged
 
-    # Force error (eq 5); an axis that is not engaged tracks zero force (compliant motion).
+
+@njit
+def _errors(  # noqa: PLR0917 (a kernel: positional on the hot path)
+    x: FloatArray, c: FloatArray, i: int, mask: float, newly_engaged: bool, force_setpoint: float
+) -> None:
+    """Force error (eq 5), the reference model (eq 11) and q (eq 15); zero where not engaged."""
+    # An axis that is not engaged tracks zero force (compliant motion).
     x[E, i] = force_setpoint * mask - x[FORCE, i]
     x[E_DOT, i] = -x[RATE, i]
     ref, ref_dot = x[REF, i], x[REF_DOT, i]
     x[REF, i] = c[REFERENCE, i] * ref + c[REFERENCE + 1, i] * ref_dot
     x[REF_DOT, i] = c[REFERENCE + 2, i] * ref + c[REFERENCE + 3, i] * ref_dot
-    if newly_engaged:
-        # First contact: freeze f(0), start the integrals, em(0) = e(0), em'(0) = 0.
-        x[FROZEN, i] = path
-        _engage_adaptation(x, c, i, path)
+    if newly_engaged:  # the model starts at impact: em(0) = e(0), em'(0) = 0
         x[REF, i] = x[E, i]
         x[REF_DOT, i] = 0.0
     x[EM, i] = x[REF, i] * mask
     x[EM_DOT, i] = x[REF_DOT, i] * mask
     x[Q, i] = (c[WP, i] * (x[E, i] - x[EM, i]) + (x[E_DOT, i] - x[EM_DOT, i])) * mask
-    if adapt and engaged:
-        _adapt(x, flags, c, i, dt)
-    else:
-        flags[AT_BOUND, i] = False
-        flags[F_AT_BOUND, i] = False
 
-    # Engaged: the path is frozen at f(0) and xR is the basic loop (eq 9); else xR = path.
+
+@njit
+def _command(  # noqa: PLR0917 (a kernel: positional on the hot path)
+    x: FloatArray, c: FloatArray, i: int, mask: float, path: float, path_velocity: float
+) -> None:
+    """Engaged: the path frozen at f(0) and xR from the basic loop (eq 9); else xR = path. Then
+    the impedance filter (eq 3) gives xC, xC'."""
     free = 1.0 - mask
     held_path = path * free + x[FROZEN, i] * mask
     basic = x[PARAMS, i] + x[PARAMS + 1, i] * x[E, i] + x[PARAMS + 2, i] * x[E_DOT, i]
@@ -254,6 +250,26 @@ def _axis_step(  # noqa: PLR0917 (a kernel: positional on the hot path)
     impedance_axis(c, IMPEDANCE, x, D, i, x[E, i], x[XR, i] - held_path)
     x[XC, i] = held_path + x[D, i]
     x[XC_DOT, i] = path_velocity * free + x[D_DOT, i]
+
+
+@njit
+def _axis_step(  # noqa: PLR0917 (a kernel: positional on the hot path)
+    x: FloatArray, flags: BoolArray, below: IntArray, c: FloatArray, i: int, force: float,
+    path: float, path_velocity: float, axis_on: bool, force_setpoint: float, dt: float,
+    adapt: bool,
+) -> None:  # fmt: skip
+    """One control cycle of axis ``i`` (the module docstring of controller.py has the steps)."""
+    _condition_force(x, flags, c, i, force)
+    contact = _detect_contact(x, flags, below, c, i, axis_on)
+    engaged, newly_engaged = _engagement(x, flags, c, i, axis_on, contact, path, path_velocity)
+    mask = 1.0 if engaged else 0.0
+    _errors(x, c, i, mask, newly_engaged, force_setpoint)
+    if adapt and engaged:
+        _adapt(x, flags, c, i, dt)
+    else:
+        flags[AT_BOUND, i] = False
+        flags[F_AT_BOUND, i] = False
+    _command(x, c, i, mask, path, path_velocity)
 
 
 @njit
