@@ -2,10 +2,13 @@
 under a random fault schedule; every cycle logged, no trip but the injected ones, memory flat.
 
 The daemon runs as a subprocess (``irb6-hil run --config config/sim.yaml``, socket and logs in a
-temporary directory, no mlockall) with a seeded ``random_schedule`` as ``--fault`` specs. This
-process polls ``status`` every ``POLL_S``: IDLE -> ``start``, FAULT -> ``reset`` until the cause
-is gone. At the end SIGTERM, and the daemon must exit 0. The MCAP log is loaded with the project's
-loader and every trip in it is classified (``classify``):
+temporary directory, no mlockall) with a seeded ``random_schedule`` as ``--fault`` specs. Every
+task is the paper's: it begins with the move back to the start position and slides the full
+300 mm. This process is the operator: it polls ``status`` every ``POLL_S``: IDLE -> ``start``,
+FAULT -> ``reset`` until the cause is gone, and ``recover`` when the reset is refused and the
+latched trip is force-caused (the tool is pressed into the surface, see
+``irb6_hil.safety.recovery``). At the end SIGTERM, and the daemon must exit 0. The MCAP log is
+loaded with the project's loader and every trip in it is classified (``classify``):
 
 * **injected**: a fault whose kind can cause that reason (``INJECTED_TRIPS``) started at most
   ``EARLY_S`` after the trip and ended (a one-shot: started) at most ``GRACE_S`` before it;
@@ -17,17 +20,17 @@ loader and every trip in it is classified (``classify``):
   expected safety reaction;
 * **unexpected**: anything else (a trip soon after another one is marked as following it).
 
-Two deviations from "the paper task with any fault", both forced by the daemon as it is:
+Every recovery in the log (``recovery:`` events) is paired with its outcome (relieved, tripped,
+stopped) and the trip it backed off from (``classify_recoveries``).
 
-* each task starts where the last one ended and nothing moves the tool back, so every task
-  carries it ``slide_distance_m`` further along +y; the soak shortens the slide so that the run
-  stays inside the workspace boxes (``slide_distance_m``; ``--slide-mm 300`` for the paper's);
-* kinds whose cause never goes away on the simulator are left out of the default schedule
-  (``--kinds`` puts them back): ``drive_fault`` (sim-daq's amplifier fault persists, every
-  ``start`` is refused), ``surface_step`` (in contact it trips force_ceiling with drives off and
-  the tool stays pressed into the raised surface, so ``reset`` is refused forever) and
-  ``heartbeat_loss`` (sim-daq has no heartbeat). Surface drops add up; one that would take the
-  summed offset below ``-SURFACE_FLOOR_M`` is left out.
+What the schedule leaves out, and why:
+
+* ``heartbeat_loss``: sim-daq has no heartbeat (the daemon would list it as unsupported); the
+  kind is dropped with that reason printed (``--kinds`` can still name it);
+* surface steps and drops add up (the plant keeps every offset): one that would take the summed
+  offset below ``-SURFACE_FLOOR_M`` (the measured workspace floor) or above
+  ``SURFACE_CEILING_M`` (the start position is 20 mm above the table: the move there and the
+  approach need room) is left out.
 
 Exit status 1 if the cycles logged differ from the cycles run, a trip was unexpected, the
 daemon's VmRSS grew by ``MAX_GROWTH_MB`` or more from warm (the first task ended) to the end
@@ -39,6 +42,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import math
 import os
 import random
 import shutil
@@ -65,8 +69,10 @@ from irb6_hil.sim.faults import FAULT_KINDS, Fault, FaultSchedule, random_schedu
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results_soak.md"
 SIM_CONFIG = HERE.parent / "config" / "sim.yaml"
-UNRECOVERABLE: Final = frozenset({"drive_fault", "surface_step", "heartbeat_loss"})
-SOAK_KINDS: Final = tuple(k for k in FAULT_KINDS if k not in UNRECOVERABLE)
+LEFT_OUT: Final[Mapping[str, str]] = {
+    "heartbeat_loss": "sim-daq has no heartbeat (the bus peer's drives have one)",
+}
+SOAK_KINDS: Final = tuple(k for k in FAULT_KINDS if k not in LEFT_OUT)
 INJECTED_TRIPS: Final[Mapping[str, frozenset[str]]] = {
     "nan_force": frozenset({r.NON_FINITE}),
     "freeze_force": frozenset({r.SENSOR_FAULT, r.SENSOR_STALE}),  # the stuck-channel check
@@ -88,9 +94,8 @@ STEAL_SHARE: Final = 0.5  # steal time that makes a stall inside a cycle the hos
 MAX_GROWTH_MB: Final = 1.0
 POLL_S: Final = 0.1
 RSS_EVERY_S: Final = 30.0
-TASK_MIN_S: Final = 5.0  # the shortest task, start to IDLE: approach, settle, retract, stop ramp
-WORKSPACE_MARGIN_M: Final = 0.02
 SURFACE_FLOOR_M: Final = 0.025  # the measured-workspace floor is 40 mm below the table
+SURFACE_CEILING_M: Final = 0.010  # the start is 20 mm above the table; keep half for the approach
 NOTES: Final = "## Notes"  # a hand-written section of the results file that reruns keep
 
 
@@ -106,7 +111,7 @@ class SoakOptions:
     kinds: tuple[str, ...] = SOAK_KINDS
     results: Path | None = RESULTS
     keep_logs: bool = False
-    slide_m: float | None = None  # None: slide_distance_m() decides; the paper's is 0.3 m
+    slide_m: float | None = None  # None: the config's (the paper's 0.3 m)
     overrides: tuple[str, ...] = ()  # extra daemon --set KEY=VALUE (experiments)
 
 
@@ -122,6 +127,17 @@ class Trip:
 
 
 @dataclass
+class Recovery:
+    """One ``recover`` from the cycle log: when, how it ended, and the trip it backed off."""
+
+    t_s: float
+    outcome: str = "unfinished"  # relieved, tripped, stopped (safety.events.RECOVERY_OUTCOMES)
+    detail: str = ""  # the outcome's message: the distance, or the trip that ended it
+    after: str = ""  # the trip it recovered from, with that trip's verdict
+    took_s: float = math.nan
+
+
+@dataclass
 class Tally:
     """What the soak saw while it steered the daemon."""
 
@@ -131,6 +147,8 @@ class Tally:
     failed: int = 0  # approach without contact (task phase "failed")
     resets: int = 0
     reset_refusals: int = 0
+    recovers: int = 0  # recover accepted
+    recover_refusals: int = 0
     pending: bool = False  # a start was accepted and its task not yet seen done
     ended: int = 0  # tasks seen to end, however they ended
     rss_start_kb: int | None = None  # the first task just started
@@ -156,6 +174,7 @@ class SoakReport:
     skipped_slots: int
     lost_cycles: int
     trips: list[Trip]
+    recoveries: list[Recovery]
     trips_by_reason: dict[str, int]  # the daemon's status counters
     longest_fault_s: float
     steal_s: float
@@ -184,18 +203,16 @@ class SoakReport:
 
 
 def slide_distance_m(options: SoakOptions) -> float:
-    """The task's slide: the configured one, or shorter so that back-to-back tasks (at most one
-    per ``TASK_MIN_S``) keep the tool inside both workspace boxes along +y for the whole run."""
+    """The task's slide: ``--slide-mm`` or the configured one (every task starts at the start
+    position, so back-to-back tasks stay in the workspace)."""
     if options.slide_m is not None:
         return options.slide_m
-    config = load_config(options.config)
-    boxes = (config.safety.workspace_measured, config.safety.workspace_commanded)
-    room = min(b.max_m[1] for b in boxes) - WORKSPACE_MARGIN_M - config.task.start_position_m[1]
-    return min(config.task.slide_distance_m, room / max(1.0, options.duration_s / TASK_MIN_S))
+    return load_config(options.config).task.slide_distance_m
 
 
 def soak_schedule(options: SoakOptions) -> FaultSchedule:
-    """The seeded random schedule, less surface drops below ``-SURFACE_FLOOR_M`` in sum."""
+    """The seeded random schedule, less surface steps and drops that would take their sum below
+    ``-SURFACE_FLOOR_M`` or above ``SURFACE_CEILING_M``."""
     schedule = random_schedule(
         options.seed, options.duration_s, options.kinds,
         mean_interval_s=options.mean_interval_s, first_s=options.first_s,
@@ -204,7 +221,7 @@ def soak_schedule(options: SoakOptions) -> FaultSchedule:
     for config in schedule.configs:
         if config.kind in ("surface_step", "surface_drop"):
             change = (config.value or 0.0) * (1.0 if config.kind == "surface_step" else -1.0)
-            if offset + change < -SURFACE_FLOOR_M:
+            if not -SURFACE_FLOOR_M <= offset + change <= SURFACE_CEILING_M:
                 continue
             offset += change
         kept.append(config)
@@ -264,7 +281,8 @@ def _wait_ready(client: ControlClient, proc: subprocess.Popen[bytes], timeout_s:
 
 
 def _step(client: ControlClient, status: dict[str, Any], tally: Tally) -> None:
-    """One poll's reaction: IDLE -> start, FAULT -> reset (refused while the cause persists)."""
+    """One poll's reaction: IDLE -> start, FAULT -> reset (refused while the cause persists),
+    then recover when the refused fault is force-caused (the tool is still pressed in)."""
     state = status["state"]
     if state in ("IDLE", "FAULT") and tally.pending:
         tally.pending = False  # the task ended: done, failed or tripped
@@ -281,6 +299,11 @@ def _step(client: ControlClient, status: dict[str, Any], tally: Tally) -> None:
         ok = bool(client.request("reset")["ok"])
         tally.resets += int(ok)
         tally.reset_refusals += int(not ok)
+        latched = status.get("safety", {}).get("latched", [])
+        if not ok and any(reason in r.FORCE_REASONS for reason in latched):
+            recovering = bool(client.request("recover")["ok"])
+            tally.recovers += int(recovering)
+            tally.recover_refusals += int(not recovering)
 
 
 def _sample_rss(tally: Tally, pid: int, now_s: float, next_s: float) -> float:
@@ -392,6 +415,25 @@ def classify(run: RunLog, schedule: FaultSchedule, tally: Tally, period_s: float
     return trips
 
 
+def classify_recoveries(run: RunLog, trips: Sequence[Trip]) -> list[Recovery]:
+    """Every recovery of the log (events ``recovery: <outcome> <message>``), with its outcome
+    and the trip it followed."""
+    recoveries: list[Recovery] = []
+    for event in run.events:
+        kind, _, rest = event.message.partition(": ")
+        if kind != "recovery":
+            continue
+        outcome, _, detail = rest.partition(" ")
+        if outcome == "started":
+            before = [t for t in trips if t.t_s <= event.t]
+            after = f"{before[-1].reason} ({before[-1].verdict})" if before else "no trip logged"
+            recoveries.append(Recovery(event.t, after=after))
+        elif recoveries and recoveries[-1].outcome == "unfinished":
+            last = recoveries[-1]
+            last.outcome, last.detail, last.took_s = outcome, detail, event.t - last.t_s
+    return recoveries
+
+
 def longest_fault_s(run: RunLog) -> float:
     """The longest stay in FAULT (s), from the supervisor events ``A -> FAULT``, ``FAULT -> B``."""
     longest, since = 0.0, None
@@ -422,13 +464,15 @@ def run_soak(options: SoakOptions) -> SoakReport:
     stopped = _last_event(work / "daemon.err", "daemon.stopped")
     run = load_log(next((work / "logs").iterdir()))  # the run's own subdirectory
     runtime = tally.last_status.get("runtime", {})
+    trips = classify(run, schedule, tally, 1.0 / float(runtime.get("rate_hz", 120.0)))
     report = SoakReport(
         options, schedule.specs(), slide_m, tally, exit_code,
         cycles_run=int(stopped.get("cycles", -1)),
         cycles_logged=run.cycles,
         skipped_slots=int(stopped.get("skipped_slots", -1)),
         lost_cycles=sum(g.lost for g in run.gaps),
-        trips=classify(run, schedule, tally, 1.0 / float(runtime.get("rate_hz", 120.0))),
+        trips=trips,
+        recoveries=classify_recoveries(run, trips),
         trips_by_reason=dict(tally.last_status.get("safety", {}).get("trips_by_reason", {})),
         longest_fault_s=longest_fault_s(run),
         steal_s=steal_seconds() - steal0,
@@ -452,6 +496,7 @@ def _met(ok: bool) -> str:
 def _rows(report: SoakReport) -> list[tuple[str, str, str]]:
     t, o, growth = report.tally, report.options, report.growth_mb
     verdicts = Counter(x.verdict for x in report.trips)
+    outcomes = Counter(x.outcome for x in report.recoveries)
     by_reason = Counter(f"{x.reason} ({x.verdict})" for x in report.trips)
     status = ", ".join(f"{k}: {v}" for k, v in sorted(report.trips_by_reason.items()))
     return [
@@ -465,6 +510,9 @@ def _rows(report: SoakReport) -> list[tuple[str, str, str]]:
          f"{t.starts} / {t.completed} / {t.failed}; {t.start_refusals}", ""),
         ("resets accepted / refused; longest time in FAULT",
          f"{t.resets} / {t.reset_refusals}; {report.longest_fault_s:.1f} s", ""),
+        ("recover accepted / refused; recoveries relieved / tripped / stopped",
+         f"{t.recovers} / {t.recover_refusals}; " + " / ".join(
+             str(outcomes[k]) for k in ("relieved", "tripped", "stopped")), ""),
         ("trips injected / host stalls / unexpected",
          f"{verdicts['injected']} / {verdicts[HOST_STALL]} / {verdicts['unexpected']}",
          _met(not verdicts["unexpected"])),
@@ -489,6 +537,12 @@ def format_report(report: SoakReport) -> str:
         f"- {x.t_s:.2f} s {x.reason} {x.message}: **{x.verdict}**"
         f"{' (' + x.cause + ')' if x.cause else ''}"
         for x in report.trips
+    ] or ["- none"]
+    lines += ["", "Recoveries (`recover` after a force trip):", ""]
+    lines += [
+        f"- {x.t_s:.2f} s after {x.after}: **{x.outcome}** after {x.took_s:.2f} s"
+        f"{' (' + x.detail + ')' if x.detail else ''}"
+        for x in report.recoveries
     ] or ["- none"]
     lines += ["", f"Fault schedule: `{' '.join(report.specs) or 'none'}`", "",
               "VmRSS samples (s since spawn: MB): " + ", ".join(
@@ -522,11 +576,12 @@ def write_results(report: SoakReport, path: Path) -> None:
         "the skipped time. Anything else is unexpected.",
         "- VmRSS of the daemon process (/proc/<pid>/status): when the first task started, when "
         "it ended (warm) and just before SIGTERM (end); the growth is end - warm.",
-        "- Deviations, forced by the daemon as it is (see benchmarks/soak.py): the slide is "
-        "shortened to keep back-to-back tasks in the workspace; drive_fault, surface_step and "
-        "heartbeat_loss are left out of the default kinds (their cause never goes away on the "
-        "simulator); surface drops are capped at "
-        f"{SURFACE_FLOOR_M * 1e3:g} mm in sum.",
+        f"- The paper task as configured ({report.slide_m * 1e3:g} mm slide), each task moving "
+        "back to the start position first; the operator resets, and recovers when the refused "
+        "fault is force-caused. Left out of the kinds: "
+        + "; ".join(f"{k} ({why})" for k, why in LEFT_OUT.items())
+        + f". Surface steps and drops in sum stay within -{SURFACE_FLOOR_M * 1e3:g} .. "
+        f"+{SURFACE_CEILING_M * 1e3:g} mm.",
         "", "Machine (`lscpu | head -3`):", "", "```", *machine.splitlines()[:3], "```", "",
     ]  # fmt: skip
     path.write_text("\n".join(text) + notes)
@@ -546,7 +601,7 @@ def parse_args(argv: Sequence[str] | None) -> SoakOptions:
     parser.add_argument("--mean-interval", type=float, default=20.0, metavar="S")
     parser.add_argument("--first", type=float, default=5.0, metavar="S", help="first fault at S")
     parser.add_argument("--kinds", default=",".join(SOAK_KINDS), help="comma-separated kinds")
-    parser.add_argument("--slide-mm", type=float, help="task slide (default: fits the run)")
+    parser.add_argument("--slide-mm", type=float, help="task slide (default: the config's)")
     parser.add_argument("--config", type=Path, default=SIM_CONFIG)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="extra config override for the daemon (repeatable)")  # fmt: skip
@@ -571,6 +626,9 @@ def parse_args(argv: Sequence[str] | None) -> SoakOptions:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the soak, print and write the report; 1 if a target was missed."""
     options = parse_args(argv)
+    for kind, why in LEFT_OUT.items():
+        if kind not in options.kinds:
+            print(f"soak: {kind} left out: {why}", flush=True)
     specs = soak_schedule(options).specs()
     print(f"soak: {options.duration_s:g} s, seed {options.seed}, {len(specs)} faults: "
           f"{' '.join(specs)}", flush=True)  # fmt: skip

@@ -11,15 +11,16 @@ from pathlib import Path
 import pytest
 from benchmarks import soak
 
-SEED = 7  # 5 s nan_force:y (non_finite), 14.2 s drop_tpdo:1 (driver_fault)
+SEED = 10  # 5 s surface_step mid-slide (force_ceiling, recover), 12.9 s drive_fault:4 for 0.57 s
 
 
 @pytest.mark.slow
 @pytest.mark.timeout(60)
 def test_soak_for_20_s_logs_every_cycle_and_writes_its_report(tmp_path: Path) -> None:
-    """A 20 s soak with two faults starts tasks, resets after the trips, exits 0 on SIGTERM,
-    logs exactly the cycles the daemon ran, attributes the trips to the injected faults and
-    writes its results table (keeping a hand-written notes section on rewrite)."""
+    """A 20 s soak with two faults starts tasks, recovers from the surface step and resets after
+    it, resets the drive fault once its cause is gone, exits 0 on SIGTERM, logs exactly the cycles
+    the daemon ran, attributes the trips to the injected faults and writes its results table
+    (keeping a hand-written notes section on rewrite)."""
     options = soak.SoakOptions(
         duration_s=20.0,
         seed=SEED,
@@ -33,8 +34,11 @@ def test_soak_for_20_s_logs_every_cycle_and_writes_its_report(tmp_path: Path) ->
     assert report.exit_code == 0
     assert report.cycles_run > 20 * 100  # 120 Hz for about 20 s
     assert report.cycles_logged == report.cycles_run
-    assert report.tally.starts >= 2 and report.tally.resets >= 1
-    assert any(t.verdict == "injected" and t.reason == "non_finite" for t in report.trips)
+    assert report.tally.starts >= 2 and report.tally.resets >= 2
+    assert report.slide_m == 0.3
+    injected = {t.reason for t in report.trips if t.verdict == "injected"}
+    assert {"force_ceiling", "driver_fault"} <= injected, report.trips
+    assert [r.outcome for r in report.recoveries] == ["relieved"], report.recoveries
     assert report.tally.rss_start_kb and report.tally.rss_end_kb
     text = (tmp_path / "results_soak.md").read_text()
     assert f"| {report.cycles_run} / {report.cycles_logged} |" in text

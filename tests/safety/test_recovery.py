@@ -43,7 +43,7 @@ def _force_fault(force: tuple[float, float, float] = PRESSED) -> tuple[Superviso
 
 
 def test_recover_is_refused_unless_a_force_trip_is_latched_and_its_cause_persists() -> None:
-    """recover is refused, naming why, while IDLE or RUNNING, after a trip that is not
+    """recover is refused, naming why, while IDLE, RUNNING or STOPPING, after a trip that is not
     force-caused, once the force is back below the ceiling, and while another latched cause
     persists; nothing changes state when it is refused."""
     supervisor, ctx = make_supervisor(), nominal_context()
@@ -52,7 +52,13 @@ def test_recover_is_refused_unless_a_force_trip_is_latched_and_its_cause_persist
     supervisor.start()
     with pytest.raises(CommandRefused, match=r"no fault is latched \(RUNNING\)"):
         supervisor.recover(_check(ctx, supervisor), ctx.force)
-    supervisor.trip(SafetyTrip(reasons.SENSOR_FAULT, 0, "status bits"))
+    set_command(ctx, (0.0, 0.0, 0.01))
+    supervisor.guard(ctx)
+    supervisor.trip(SafetyTrip(reasons.SENSOR_FAULT, 1, "status bits"))
+    assert supervisor.state is SupervisorState.STOPPING
+    with pytest.raises(CommandRefused, match="a stop is in progress"):
+        supervisor.recover(_check(ctx, supervisor), ctx.force)
+    supervisor.stop(category=0)
     with pytest.raises(CommandRefused, match=r"sensor_fault.*not force-caused"):
         supervisor.recover(_check(ctx, supervisor), ctx.force)
 

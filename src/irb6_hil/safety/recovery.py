@@ -39,6 +39,8 @@ def recovery_refusal(
     """
     if state == "RECOVERING":
         return "a recovery is in progress"
+    if state == "STOPPING":
+        return "a stop is in progress (recover once it has ended in FAULT)"
     if state != "FAULT":
         return f"no fault is latched ({state}); recover backs the tool off after a force trip"
     forced = [trip.reason for trip in latched if trip.reason in reasons.FORCE_REASONS]
