@@ -28,13 +28,41 @@ import zstandard
 from mcap.reader import NonSeekingReader
 
 from irb6_hil.analysis.loader import load_log
+from irb6_hil.config import load_config
 from irb6_hil.record import CYCLE_TOPICS, RecordConfig
 from irb6_hil.record.mcap_scan import OP_CHUNK, FileScan, _chunk, _decompress, _records
 from irb6_hil.record.synthetic import WrittenRun, write_run
+from irb6_hil.runtime.cycle import DataPathCycle
+from irb6_hil.runtime.offline import OfflineStepper
 
 RATE_HZ = 120.0
 CYCLES_PER_HOUR = int(3600 * RATE_HZ)
 RESULTS = Path(__file__).resolve().parent / "results_record.md"
+CONFIG = Path(__file__).resolve().parents[1] / "config" / "sim.yaml"
+DAEMON_S = 120.0  # simulated seconds of the daemon-path log
+
+
+LEVERS = """## What each lever saved (layout 1 -> 2)
+
+Approximate marginal costs (they overlap), measured on an 84 s daemon-path log (10,072 cycles) by
+re-encoding its decoded arrays with each variant and compressing 62-cycle chunks with MCAP record
+headers (that reproduced the real file within 0.2 %): the layout-1 file was 275 B/cycle
+(119 MB/h); a layout-2 daemon-path log (80 s) 171 B/cycle.
+
+| lever | B/cycle saved |
+|---|---:|
+| replay inputs as XOR residuals against the drivers' conversions (/irb6/input gone) | ~55 |
+| joints derived from the motor counts (channel gone) | ~23 |
+| commands before safety as deltas in last-digit units (0 unless clamped) | ~14 |
+| motor angles from the counts, tool velocity from the Jacobian, deadline = log time | ~12 |
+| kp, kd one digit less; q to 0.01; f, xR, xC, path to 1 um; compute to 1 us | ~8 |
+
+Levers measured but not taken: zstd level 9 / 19 on the same chunks (0.88 / 0.78 of level 3; the
+python mcap writer has no level option); 1 s chunks instead of 0.5 s (-3 % at level 3, doubles
+what a SIGKILL loses); merging the nine topics into six (-6 B/cycle) or one (-24 B/cycle): every
+message costs about 6 B of compressed MCAP header, but the topics are the issue's channels.
+Even one topic at level 19 with 1 s chunks measured 89 B/cycle (38.6 MB/h) on this log.
+"""
 
 
 def _us(values: np.ndarray) -> str:
@@ -57,21 +85,41 @@ def _write_hour(run_dir: Path, cycles: int) -> tuple[WrittenRun, float]:
     return written, time.perf_counter() - started
 
 
-def _size_breakdown(path: Path, cycles: int) -> tuple[list[str], dict[int, float]]:
+def _daemon_log(run_dir: Path, seconds: float) -> Path:
+    """A log written by the daemon's data path (config/sim.yaml, sim-daq, stepped offline): the
+    paper task back to back (slide shortened to 30 mm so that the tool stays in the workspace)."""
+    config = load_config(
+        CONFIG,
+        [f"record.directory={run_dir}", f"record.queue_cycles={int(seconds * RATE_HZ) + 200}",
+         "task.slide_distance_m=0.03"],
+    )  # fmt: skip
+    cycle = DataPathCycle(config)
+    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle.open()
+    try:
+        while stepper.index < seconds * RATE_HZ:
+            if cycle.state == "IDLE":
+                cycle.command("start", {})
+            stepper.step()
+        assert cycle.recorder is not None
+        return cycle.recorder.run_dir
+    finally:
+        cycle.close()
+
+
+def _per_channel(paths: list[Path], cycles: int) -> tuple[dict[str, tuple[float, float]], float]:
     """Per channel: uncompressed and zstd bytes per message (each channel alone, 0.5 s chunks)
-    over the first ``cycles``; and the size of the file's chunks at other zstd levels, relative
-    to level 3."""
+    over the first ``cycles``; and the file bytes per cycle."""
     per_topic: dict[str, list[bytes]] = {}
-    with path.open("rb") as stream:
-        for _schema, channel, message in NonSeekingReader(stream).iter_messages(
-            log_time_order=False
-        ):
-            messages = per_topic.setdefault(channel.topic, [])
-            if len(messages) < cycles:
-                messages.append(message.data)
-            elif all(len(v) >= cycles for v in per_topic.values()) and len(per_topic) > 9:
-                break
-    rows = []
+    for path in paths:
+        with path.open("rb") as stream:
+            for _schema, channel, message in NonSeekingReader(stream).iter_messages(
+                log_time_order=False
+            ):
+                messages = per_topic.setdefault(channel.topic, [])
+                if len(messages) < cycles:
+                    messages.append(message.data)
+    out: dict[str, tuple[float, float]] = {}
     step = int(RATE_HZ / 2)
     for topic in CYCLE_TOPICS:
         messages = per_topic[topic]
@@ -79,9 +127,23 @@ def _size_breakdown(path: Path, cycles: int) -> tuple[list[str], dict[int, float
             len(zstandard.compress(b"".join(messages[i : i + step])))
             for i in range(0, len(messages), step)
         )
-        raw = sum(map(len, messages)) / len(messages)
-        z = packed / len(messages)
-        rows.append(f"| {topic} | {raw:.0f} | {z:.1f} | {z * CYCLES_PER_HOUR / 1e6:.1f} |")
+        out[topic] = (sum(map(len, messages)) / len(messages), packed / len(messages))
+    n = len(per_topic[CYCLE_TOPICS[-1]])
+    return out, sum(p.stat().st_size for p in paths) / n
+
+
+def _size_breakdown(
+    path: Path, cycles: int, daemon_dir: Path
+) -> tuple[list[str], dict[int, float], tuple[float, float]]:
+    """The per-channel table (synthetic and daemon log side by side), file bytes per cycle of
+    both, and the size of the synthetic file's chunks at other zstd levels relative to level 3."""
+    synthetic, synthetic_file = _per_channel([path], cycles)
+    daemon, daemon_file = _per_channel(sorted(daemon_dir.glob("*.mcap")), cycles)
+    rows = [
+        f"| {topic} | {synthetic[topic][0]:.0f} | {synthetic[topic][1]:.1f} | "
+        f"{daemon[topic][0]:.0f} | {daemon[topic][1]:.1f} |"
+        for topic in CYCLE_TOPICS
+    ]
     data = path.read_bytes()
     scan = FileScan(path)
     chunks = [_chunk(body) for op, body in _records(data, scan) if op == OP_CHUNK][:600]
@@ -90,7 +152,8 @@ def _size_breakdown(path: Path, cycles: int) -> tuple[list[str], dict[int, float
     for level in (3, 9, 19):
         ctx = zstandard.ZstdCompressor(level=level)
         sizes[level] = sum(len(ctx.compress(c)) for c in raw_chunks)
-    return rows, {level: size / sizes[3] for level, size in sizes.items()}
+    levels = {level: size / sizes[3] for level, size in sizes.items()}
+    return rows, levels, (synthetic_file, daemon_file)
 
 
 def _load(run_dir: Path, repeats: int = 3) -> tuple[float, float, int]:
@@ -122,7 +185,10 @@ def main(argv: list[str] | None = None) -> int:
         size = sum(p.stat().st_size for p in written.files)
         paced = write_run(paced_dir, int(10 * RATE_HZ), pace=True)
         load_wall, load_cpu, loaded = _load(hour_dir)
-        breakdown, levels = _size_breakdown(written.files[0], int(300 * RATE_HZ))
+        daemon_dir = _daemon_log(base / "daemon", DAEMON_S)
+        breakdown, levels, per_cycle = _size_breakdown(
+            written.files[0], int(DAEMON_S * RATE_HZ), daemon_dir
+        )
     per_hour_mb = size / 1e6 * CYCLES_PER_HOUR / cycles
     rows = [
         ("record() while generating flat out, wall", _us(written.record_ns)),
@@ -164,24 +230,26 @@ processes on this shared machine (load average at the end: {load_avg}). GC stays
 
 ## Where the bytes go
 
-Each channel's messages of the first 300 s compressed alone in 0.5 s chunks (an underestimate of
-the file, which interleaves the channels):
+Per channel, bytes per message: uncompressed, and zstd (level 3) with each channel's messages of
+the first {DAEMON_S:.0f} s compressed alone in 0.5 s chunks (the file interleaves the channels and
+adds MCAP record headers, about 6 bytes per message after compression). "daemon" is a log written
+by the daemon's data path (`DataPathCycle` on config/sim.yaml, sim-daq backend, stepped offline,
+the paper task back to back with a 30 mm slide), to check that the synthetic signals are
+representative. Whole file: synthetic {per_cycle[0]:.1f} B/cycle, daemon {per_cycle[1]:.1f}
+B/cycle ({per_cycle[1] * CYCLES_PER_HOUR / 1e6:.1f} MB/h; stepped offline, so its wake-up latency
+is 0: the real daemon's adds about 3 B/cycle).
 
-| channel | uncompressed B/msg | zstd B/msg | MB/h |
-|---|---:|---:|---:|
+| channel | synthetic raw B | synthetic zstd B | daemon raw B | daemon zstd B |
+|---|---:|---:|---:|---:|
 """
         + "\n".join(breakdown)
         + f"""
 
-The file's first 600 chunks recompressed at zstd level 9 would make {per_hour_mb * levels[9]:.1f}
-MB/h, at level 19 {per_hour_mb * levels[19]:.1f} MB/h (the mcap writer always uses level 3).
+The synthetic file's first 600 chunks recompressed at zstd level 9 would make
+{per_hour_mb * levels[9]:.1f} MB/h, at level 19 {per_hour_mb * levels[19]:.1f} MB/h (the mcap
+writer always uses level 3).
 
-The cost is entropy, not layout: about 100 numbers per cycle, half of them carrying sensor noise
-(it propagates through e, q, xR, xC, the commands and the motor states). zstd spends about 0.45
-byte per noisy decimal digit, and the digits kept are the physical resolutions listed in
-`record/signals.py` (1 mN, 1 um, 0.1 mrad, ...). 40 MB/h needs fewer or coarser noisy fields,
-or a binary delta encoding instead of JSON.
-
+{LEVERS}
 Machine (`lscpu | head`):
 
 ```

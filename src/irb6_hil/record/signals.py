@@ -8,14 +8,27 @@ message by message. A value that does not fit its field (out of range, NaN, infi
 message "irregular": it is written as ordinary compact JSON (NaN and infinity as null) and decoded
 the slow way.
 
-Resolutions follow the physics, not float64: forces to 1 mN (a JR3 count is 6-12 mN), force rates
-to 0.1 N/s, tool and controller positions to 1 um / 0.1 um, joint angles to 1 urad, motor angles to
-0.1 mrad (an encoder count is 0.77 mrad), velocities to 1e-3 rad/s, 1e-4 rad/s and 10 um/s. Every
-noisy decimal digit costs about 0.45 bytes per cycle after zstd, so these choices set the log size.
-Code that must print the same numbers from its own series as ``analyze`` prints from the log (the
-simulator's metrics) rounds them first with ``record.codec.quantize``. Replay inputs are logged
-exactly as integers (sensor counts, encoder counts, clock times in ns); the command sent to the
-drives is checked bit for bit through ``digest``, a CRC-32 of its float64 bytes.
+Resolutions follow the physics, not float64: forces and force errors to 1 mN (a JR3 count is
+6-12 mN, the sim-daq A/D's 3-6 mN), force rates to 0.1 N/s, the adaptation signal q to 0.01 (its
+noise in contact is about 1), tool, path, f, xR and xC positions to 1 um (layout 1: 0.1 um; one
+encoder count moves the tool by a few um, the measured tool position's noise is about 2 um), kp to
+1e-9 m/N and kd to 1e-10 m s/N (layout 1: one digit more; kp's last digit times 40 N, kd's times
+1000 N/s is at most 0.1 um of xR), motor velocities to 1e-3 rad/s (a CAN drive's count/s is 0.77 mrad/s),
+compute time to 1 us (layout 1: 1 ns; Python's own jitter is larger). Every noisy decimal digit
+costs about 0.45 bytes per cycle after zstd, and every message about 6 bytes of compressed MCAP
+record header, so these choices and the number of channels set the log size. Code that must print
+the same numbers from its own series as ``analyze`` prints from the log (the simulator's metrics)
+rounds them first with ``record.codec.quantize``.
+
+Layout 2 keeps out of the file what is an exact function of logged fields; the loader derives it
+(``record.derived``): motor angles (encoder counts through the drivers' conversion), the joint
+channel (motor map), the tool velocity (Jacobian), the commands before safety (logged as what
+safety took off, in units of the last digit: zero unless a clamp or a stop acts) and the deadline
+(the log time). Replay inputs are logged as the integers they come from (sensor counts, encoder
+counts, wake-up times in ns) and, per float, the XOR of its bits with the drivers' conversion of
+those integers (``record.replay_inputs``): zero for the project's drivers, the exact bits for any
+other. The command sent to the drives is checked bit for bit through ``digest``, a CRC-32 of its
+float64 bytes.
 """
 
 from __future__ import annotations

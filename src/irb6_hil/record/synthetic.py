@@ -1,8 +1,10 @@
 """Synthetic runs for the recorder's tests and benchmarks: plausible signals, generated fast.
 
 Not a simulator. It repeats a 10 s contact task (approach, settle at fR,z = -40 N, slide along +y,
-retract, idle) with the noise model of ``sim.sensor_model`` (0.1 N Gaussian noise, JR3 quantisation
-FS/16384, first-order filters), so that log sizes and compression are measured on realistic entropy.
+retract, idle) with the noise model of ``sim.sensor_model`` (0.1 N Gaussian noise, quantisation
+FS/32768 as by the sim-daq card's 16-bit A/D, first-order filters; encoder velocities as count
+differences over one period, one motor at rest), so that log sizes are measured on realistic
+entropy (compared with a log of the daemon's data path in benchmarks/results_record.md).
 Signals are computed per block of cycles with numpy, then handed to the recorder cycle by cycle
 exactly as a loop would: ``fill(rec, i)`` copies one row into a CycleRecord's buffers.
 """
@@ -120,8 +122,8 @@ class SyntheticRun:
         true[:, 1], true[:, 2] = fy, fz
         true[:, 3] = 0.05 * fz
         noisy = _lowpass(true + rng.normal(size=(n, 6)) * NOISE, 0.6)
-        counts = np.rint(noisy / (FULL_SCALE / 16384)).astype(np.int64)
-        wrench = _lowpass(counts * (FULL_SCALE / 16384), 0.35)
+        counts = np.rint(noisy / (FULL_SCALE / 32768)).astype(np.int64)
+        wrench = _lowpass(counts * (FULL_SCALE / 32768), 0.35)
         fr = np.zeros((n, 3))
         fr[:, 2] = np.where(engaged, -40.0, 0.0)
         e = fr - wrench[:, :3]
@@ -141,12 +143,14 @@ class SyntheticRun:
         tool = _lowpass(xc, 0.5) + rng.normal(size=(n, 3)) * 2e-7
         cart_cmd = np.gradient(xc, dt, axis=0) + 5.0 * (xc - tool)
         mix = np.linspace(-150.0, 150.0, self.layout.n_motors * 3).reshape(3, -1)  # rad/m
+        mix[:, 3:4] = 0.0  # the wrist pitch stays put in the paper's task
         motor_v_cmd = cart_cmd @ mix
         motor_pos = np.cumsum(motor_v_cmd, axis=0) * dt + 1.0
         enc = np.rint(motor_pos * COUNTS_PER_RAD).astype(np.int64)
         motor_pos_m = enc / COUNTS_PER_RAD
         values = {
-            "sensor_wrench": wrench, "motor_velocity": np.gradient(motor_pos_m, dt, axis=0),
+            "sensor_wrench": wrench,
+            "motor_velocity": np.diff(motor_pos_m, axis=0, prepend=motor_pos_m[:1]) / dt,
             "tool_position": tool, "ctl_e": e, "ctl_e_dot": e_dot,
             "ctl_em": em, "ctl_em_dot": em_dot, "ctl_q": q, "ctl_f": f, "ctl_kp": kp,
             "ctl_kd": kd, "ctl_xr": xr, "ctl_xc": xc, "setpoint_position": path,

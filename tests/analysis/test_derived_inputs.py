@@ -1,0 +1,93 @@
+"""Layout 2: replay inputs as XOR residuals against the drivers' conversions, derived signals."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from irb6_hil.analysis.loader import load_log
+from irb6_hil.config import load_config
+from irb6_hil.drivers.conversion import apply_xor, counts_to_wrench, xor_bits
+from irb6_hil.record.replay_inputs import conversions_at, rebuild_wrench
+from irb6_hil.record.signals import CARTESIAN, COMMAND, JOINTS, MOTORS, SENSOR, TIMING
+from irb6_hil.runtime.cycle import DataPathCycle
+from irb6_hil.runtime.offline import OfflineStepper
+
+
+def _run(config_dir: Path, directory: Path) -> tuple[Path, dict[str, list[Any]]]:
+    """300 cycles of the paper task on sim-daq, a tare at cycle 5; what the loop saw per cycle."""
+    config = load_config(config_dir / "sim.yaml", [f"record.directory={directory}"])
+    cycle = DataPathCycle(config)
+    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    seen: dict[str, list[Any]] = {"joints": [], "motors": [], "wrench": []}
+    cycle.open()
+    assert cycle.drivers is not None
+    sensor, actuator = cycle.drivers.force_sensor, cycle.drivers.actuator
+    reads = (sensor.read, actuator.read)
+
+    def sensor_read() -> Any:
+        sample = reads[0]()
+        seen["wrench"].append(sample.wrench.copy())
+        return sample
+
+    def actuator_read() -> Any:
+        state = reads[1]()
+        seen["motors"].append(state.position_rad.copy())
+        return state
+
+    sensor.read, actuator.read = sensor_read, actuator_read  # type: ignore[method-assign]
+    try:
+        for k in range(300):
+            if k == 5:
+                cycle.command("tare", {})
+            if k == 10:
+                cycle.command("start", {})
+            stepper.step()
+            seen["joints"].append(cycle._joints.copy())
+        assert cycle.recorder is not None
+        run_dir = cycle.recorder.run_dir
+    finally:
+        cycle.close()
+    return run_dir, seen
+
+
+def test_sim_daq_residuals_are_zero_and_rebuild_the_drivers_floats(
+    config_dir: Path, tmp_path: Path
+) -> None:
+    """sim-daq converts counts as drivers.conversion does: every residual is zero (but the first
+    period's), and the wrench and motor angles rebuilt from the counts equal the driver's bits,
+    across a tare that changes the offset; joint angles derived by the loader equal the loop's
+    to within the old 1 urad field."""
+    run_dir, seen = _run(config_dir, tmp_path)
+    run = load_log(run_dir)
+    sensor, motors, timing = run.channels[SENSOR], run.channels[MOTORS], run.channels[TIMING]
+    assert not sensor["wrench_residual"].any()
+    assert not motors["position_residual"].any()
+    assert not timing["period_residual"][1:].any()
+    events = [(e.log_time_ns, e.message) for e in run.events if e.name == "sensor_conversion"]
+    assert len(events) == 2  # the first cycle and after the tare
+    scale, offset = conversions_at(sensor["log_time_ns"], events)
+    wrench = rebuild_wrench(sensor["counts"], sensor["wrench_residual"], scale, offset)
+    assert wrench.tobytes() == np.array(seen["wrench"]).tobytes()
+    assert motors["position"].tobytes() == np.array(seen["motors"]).tobytes()
+    assert np.abs(run.channels[JOINTS]["position"] - np.array(seen["joints"])).max() < 5e-7
+    assert run.channels[CARTESIAN]["velocity"].shape == (300, 3)
+    assert np.array_equal(timing["deadline"], timing["log_time_ns"])
+    command = run.channels[COMMAND]
+    assert np.array_equal(command["motor_raw"] == command["motor"], command["motor_clamp"] == 0)
+
+
+def test_residual_of_a_float_not_from_counts_is_its_bits() -> None:
+    """A driver float that is not the conversion of its counts is carried exactly by the XOR."""
+    rng = np.random.default_rng(3)
+    counts = rng.integers(-30000, 30000, size=(50, 6))
+    scale, offset = rng.uniform(0.001, 0.01, 6), rng.normal(size=6)
+    actual = rng.normal(size=(50, 6))
+    actual[7, 2] = np.nan
+    residual = xor_bits(actual, counts_to_wrench(counts, scale, offset)).reshape(50, 12)
+    rebuilt = apply_xor(counts_to_wrench(counts, scale, offset), residual)
+    assert rebuilt.tobytes() == actual.tobytes()
+    exact = counts_to_wrench(counts, scale, offset)
+    assert not xor_bits(exact, counts_to_wrench(counts, scale, offset)).any()
