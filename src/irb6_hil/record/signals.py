@@ -15,10 +15,10 @@ encoder count moves the tool by a few um, the measured tool position's noise is 
 1e-9 m/N and kd to 1e-10 m s/N (layout 1: one digit more; kp's last digit times 40 N, kd's times
 1000 N/s is at most 0.1 um of xR), motor velocities to 1e-3 rad/s (a CAN drive's count/s is
 0.77 mrad/s), compute time to 1 us (layout 1: 1 ns; Python's own jitter is larger). Every noisy
-decimal digit costs about 0.45 bytes per cycle after zstd, and every message about 6 bytes of compressed MCAP
-record header, so these choices and the number of channels set the log size. Code that must print
-the same numbers from its own series as ``analyze`` prints from the log (the simulator's metrics)
-rounds them first with ``record.codec.quantize``.
+decimal digit costs about 0.45 bytes per cycle after zstd, and every message about 6 bytes of
+compressed MCAP record header, so these choices and the number of channels set the log size. Code
+that must print the same numbers from its own series as ``analyze`` prints from the log (the
+simulator's metrics) rounds them first with ``record.codec.quantize``.
 
 Layout 2 keeps out of the file what is an exact function of logged fields; the loader derives it
 (``record.derived``): motor angles (encoder counts through the drivers' conversion), the joint
