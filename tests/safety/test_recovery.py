@@ -259,19 +259,35 @@ def test_recovery_that_runs_out_of_distance_trips(config_dir: Path, tmp_path: Pa
         cycle.close()
 
 
+CAN = (
+    "drivers.force_sensor=can",
+    "drivers.actuator=can",
+    "drivers.can.interface=virtual",
+    "drivers.can.in_process_peer=true",
+    "drivers.can.clock=sync",
+    "drivers.can.feedback_timeout_s=0.05",
+)
+
+
+@pytest.mark.parametrize(
+    ("sets", "refusal"),
+    [((), "amplifier fault persists on axis 2"), (CAN, "did not reach switch on disabled: node 2")],
+    ids=["sim-daq", "can"],
+)
 def test_drive_fault_latches_until_a_fault_reset_after_its_cause(
-    config_dir: Path, tmp_path: Path
+    config_dir: Path, tmp_path: Path, sets: tuple[str, ...], refusal: str
 ) -> None:
-    """A drive fault of 1 s on axis 2: driver_fault, category 0. The amplifier keeps the fault
-    latched; reset (a fault reset) is refused while the cause lasts, naming the axis, and
-    accepted after it; then start works. recover is refused: the trip is not force-caused."""
-    cycle, stepper = _cycle(config_dir, tmp_path, "3.2+1.0:drive_fault:2")
+    """A drive fault of 1 s on axis 2: driver_fault, category 0. The drive keeps the fault
+    latched; reset (a fault reset: sim-daq's amplifier, CiA 402 controlword bit 7 on CAN) is
+    refused while the cause lasts, naming the axis, and accepted after it; then start works.
+    recover is refused: the trip is not force-caused."""
+    cycle, stepper = _cycle(config_dir, tmp_path, "3.2+1.0:drive_fault:2", sets=sets)
     try:
         cycle.command("start", {})
         _until(stepper, lambda: cycle.state == "FAULT", 5.0)
         last = cycle.supervisor.last_trip
         assert last is not None and (last.reason, last.category) == (reasons.DRIVER_FAULT, 0)
-        with pytest.raises(Irb6Error, match=r"reset refused.*amplifier fault persists on axis 2"):
+        with pytest.raises(Irb6Error, match=f"reset refused.*{refusal}"):
             cycle.command("reset", {})
         with pytest.raises(Irb6Error, match=r"recover refused.*driver_fault.*not force-caused"):
             cycle.command("recover", {})

@@ -72,6 +72,7 @@ class RecoveryMotion:
         self._release = release_n
         self._anchor = np.zeros(3)
         self._direction = np.zeros(3)
+        self._axis = 2
         self._travelled = 0.0  # along the path, m
         self.moved_m = 0.0  # measured tool, straight line from the start, m
         self.target = np.zeros(3)  # this cycle's path position, m
@@ -84,6 +85,7 @@ class RecoveryMotion:
         sign = -math.copysign(1.0, float(force_n[axis]))
         self._direction[:] = 0.0
         self._direction[axis] = sign
+        self._axis = axis
         self._anchor[:] = position_m
         self.target[:] = position_m
         self.velocity[:] = 0.0
@@ -122,7 +124,7 @@ class RecoveryMotion:
         # Only the error along the direction is corrected: pulling the tool back across the
         # surface to where it stood (it may coast after a category 0 stop) would drag it there.
         self._travelled += self._speed * dt
-        axis = int(np.argmax(np.abs(self._direction)))
+        axis = self._axis
         self.target[:] = position_m
         self.target[axis] = self._anchor[axis] + self._direction[axis] * self._travelled
         np.multiply(self._direction, self._speed, out=self.velocity)
