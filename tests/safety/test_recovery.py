@@ -326,3 +326,31 @@ def test_sim_daq_amplifier_fault_is_latched_until_reset(config_dir: Path) -> Non
         assert not actuator.read().fault
     finally:
         drivers.close()
+
+
+@pytest.mark.parametrize(
+    ("force", "direction"),
+    [((0.0, 100.0, -120.0), "+z"), ((90.0, 0.0, -5.0), "-x"), ((0.0, -81.0, 30.0), "+y")],
+)
+def test_recovery_backs_off_against_the_largest_force(
+    force: tuple[float, float, float], direction: str
+) -> None:
+    """The recovery moves along the largest force component, against it: pressed down onto a
+    table with high friction it still lifts (+z) rather than sliding; pressed sideways it backs
+    off sideways. Only that axis moves, at the recovery speed."""
+    from irb6_hil.safety.recovery import RecoveryMotion
+
+    config = safety_config()
+    motion = RecoveryMotion(config, release_n=1.0)
+    start = np.array([0.7, 0.0, 0.7])
+    assert motion.begin(start, np.array(force)) == direction
+    assert not motion.update(start, np.array(force), 0.01)
+    axis = "xyz".index(direction[1])
+    sign = 1.0 if direction[0] == "+" else -1.0
+    expected = np.zeros(3)
+    expected[axis] = sign * config.recovery_speed_m_per_s
+    assert np.array_equal(motion.velocity, expected)
+    moved = motion.target - start
+    assert moved[axis] == pytest.approx(sign * config.recovery_speed_m_per_s * 0.01)
+    assert np.count_nonzero(moved) == 1
+    assert motion.update(start, np.array([0.5, -0.5, 0.9]), 0.01)  # every |F| below 1 N

@@ -5,8 +5,9 @@ tool stays pressed into the surface, so the cause persists and ``reset`` is refu
 is the way out an integrator expects (ABB's collision recovery backs the tool off to relieve the
 residual force): accepted only in FAULT when a force trip is latched, the force is still above
 the ceiling and every other latched trip's cause is gone. It enables the drives and moves the tool
-in a straight line away from the contact, along the axis whose force is highest relative to its
-ceiling, against that force (+z for a table pressed from above), at ``recovery_speed_m_per_s``.
+in a straight line away from the contact, along the axis of the largest force component, against
+it (+z for a table pressed from above: the normal force exceeds the friction it causes, so the tool
+is lifted, never dragged along the surface), at ``recovery_speed_m_per_s``.
 The normal pipeline runs on every cycle, with only two things relaxed (``LimitPipeline.
 begin_recovery``): the force ceiling becomes the force at the start plus a margin, and a saturated
 sensor passes. It ends as soon as the force on every axis is below the contact-off threshold (a
@@ -67,7 +68,6 @@ class RecoveryMotion:
     def __init__(self, config: SafetyConfig, release_n: float) -> None:
         self._speed = config.recovery_speed_m_per_s
         self._distance = config.recovery_distance_m
-        self._ceiling = np.array(config.force_ceiling_n, dtype=float)
         self._category = config.categories.recovery_failed
         self._release = release_n
         self._anchor = np.zeros(3)
@@ -79,9 +79,9 @@ class RecoveryMotion:
         self.velocity = np.zeros(3)  # this cycle's path velocity, m/s
 
     def begin(self, position_m: FloatArray, force_n: FloatArray) -> str:
-        """Start from ``position_m`` against the largest force relative to its ceiling; returns
+        """Start from ``position_m`` against the largest force component; returns
         the direction as text ("+z"). Between cycles."""
-        axis = int(np.argmax(np.abs(force_n) / self._ceiling))
+        axis = int(np.argmax(np.abs(force_n)))
         sign = -math.copysign(1.0, float(force_n[axis]))
         self._direction[:] = 0.0
         self._direction[axis] = sign
