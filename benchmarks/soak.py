@@ -5,8 +5,9 @@ The daemon runs as a subprocess (``irb6-hil run --config config/sim.yaml``, sock
 temporary directory, no mlockall) with a seeded ``random_schedule`` as ``--fault`` specs. Every
 task is the paper's: it begins with the move back to the start position and slides the full
 300 mm. This process is the operator: it polls ``status`` every ``POLL_S``: IDLE -> ``start``,
-FAULT -> ``reset`` until the cause is gone, and ``recover`` when the reset is refused and the
-latched trip is force-caused (the tool is pressed into the surface, see
+FAULT -> ``reset`` until the cause is gone (a ``drive_fault``: until its window has ended and
+the drive's fault reset succeeds), and ``recover`` when the reset is refused and the latched trip
+is force-caused (a ``surface_step`` in contact leaves the tool pressed into the surface, see
 ``irb6_hil.safety.recovery``). At the end SIGTERM, and the daemon must exit 0. The MCAP log is
 loaded with the project's loader and every trip in it is classified (``classify``):
 
