@@ -89,3 +89,38 @@ class EventQueue:
 
     def __len__(self) -> int:
         return len(self._queue)
+
+
+class ClampCounter:
+    """Per clamp name: the cycles it clamped in, and clamp_started / clamp_ended events for each
+    run of cycles (``update`` once per cycle with the clamp mask; real-time)."""
+
+    __slots__ = ("_cycles", "_names", "_previous", "_run")
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        self._names = names
+        self._cycles = [0] * len(names)
+        self._run = [0] * len(names)
+        self._previous = 0
+
+    def by_name(self) -> dict[str, int]:
+        """How many cycles each clamp changed the command in, every name present."""
+        return dict(zip(self._names, self._cycles, strict=True))
+
+    def update(self, mask: int, cycle: int, events: EventQueue) -> None:
+        """Count this cycle's clamps (bit i: ``names[i]``); queue an event where a run starts or
+        ends."""
+        previous = self._previous
+        if not (mask or previous):
+            return
+        for i, name in enumerate(self._names):
+            bit = 1 << i
+            if mask & bit:
+                self._cycles[i] += 1
+                self._run[i] += 1
+                if not previous & bit:
+                    events.put(SafetyEvent(EVENT_CLAMP_STARTED, cycle, name))
+            elif previous & bit:
+                events.put(SafetyEvent(EVENT_CLAMP_ENDED, cycle, name, cycles=self._run[i]))
+                self._run[i] = 0
+        self._previous = mask

@@ -26,13 +26,12 @@ from irb6_hil.safety import reasons
 from irb6_hil.safety.config import SafetyConfig
 from irb6_hil.safety.context import FloatArray, MotionCommand, SafetyContext
 from irb6_hil.safety.events import (
-    EVENT_CLAMP_ENDED,
-    EVENT_CLAMP_STARTED,
     EVENT_RECOVERY,
     EVENT_STATE,
     EVENT_STOP,
     EVENT_TRIP,
     RECOVERY_OUTCOMES,
+    ClampCounter,
     EventQueue,
     SafetyEvent,
 )
@@ -101,9 +100,7 @@ class Supervisor:
         self._latched: list[SafetyTrip] = []
         self._last_trip: SafetyTrip | None = None
         self._trips: dict[str, int] = {}
-        self._clamp_cycles = [0] * len(reasons.CLAMP_NAMES)
-        self._clamp_run = [0] * len(reasons.CLAMP_NAMES)
-        self._prev_mask = 0
+        self._clamps = ClampCounter(reasons.CLAMP_NAMES)
         self._cycle = 0
         self._pending_trip = ""  # for the next record: trips between guards count for that cycle
         self.events = EventQueue(event_capacity)
@@ -144,7 +141,7 @@ class Supervisor:
     @property
     def clamps_by_limit(self) -> dict[str, int]:
         """How many cycles each clamp changed the command in, every clamp name present."""
-        return dict(zip(reasons.CLAMP_NAMES, self._clamp_cycles, strict=True))
+        return self._clamps.by_name()
 
     def is_stopped(self) -> bool:
         """True when no motion is commanded any more (IDLE or FAULT)."""
@@ -297,7 +294,7 @@ class Supervisor:
                 self.trip(trip)
         if self._state is not SupervisorState.RUNNING and not self._recovering:
             mask = 0  # a stop overrides the command: its clamps did not reach a driver
-        self._note_clamps(mask)
+        self._clamps.update(mask, self._cycle, self.events)
         self.filter(ctx.command, ctx.dt)
         record = self.record
         record.state = self._state.value
@@ -392,24 +389,6 @@ class Supervisor:
         if not why:
             why = self._latched[0].reason if self._stop_fault else reasons.OPERATOR_STOP
         self._set_state(SupervisorState.FAULT if self._stop_fault else SupervisorState.IDLE, why)
-
-    def _note_clamps(self, mask: int) -> None:
-        previous = self._prev_mask
-        if not (mask or previous):
-            return
-        for i, name in enumerate(reasons.CLAMP_NAMES):
-            bit = 1 << i
-            if mask & bit:
-                self._clamp_cycles[i] += 1
-                self._clamp_run[i] += 1
-                if not previous & bit:
-                    self.events.put(SafetyEvent(EVENT_CLAMP_STARTED, self._cycle, name))
-            elif previous & bit:
-                self.events.put(
-                    SafetyEvent(EVENT_CLAMP_ENDED, self._cycle, name, cycles=self._clamp_run[i])
-                )
-                self._clamp_run[i] = 0
-        self._prev_mask = mask
 
 
 def _valid_category(category: int) -> int:
