@@ -237,6 +237,28 @@ def test_surface_step_in_contact_recover_then_reset_then_start(
     assert commands == ["start", "recover", "reset", "start"]  # replay re-applies the recover
 
 
+def test_a_surface_rising_during_the_recovery_trips_it(config_dir: Path, tmp_path: Path) -> None:
+    """A 1.5 mm step presses the tool to about 190 N (force_ceiling); while the recovery backs it
+    off a second 2 mm step pushes harder than the recovery started with plus the margin: it
+    trips force_ceiling with category 0 at once (drives off, FAULT), a tripped recovery."""
+    sets = ("safety.recovery_force_margin_n=5",)
+    steps = (f"{SLIDING_AT_S}:surface_step=0.0015", f"{SLIDING_AT_S + 0.3}:surface_step=0.002")
+    cycle, stepper = _cycle(config_dir, tmp_path, *steps, sets=sets)
+    try:
+        cycle.command("start", {})
+        _until(stepper, lambda: cycle.state == "FAULT", 8.0)
+        assert cycle._fault_time_s < SLIDING_AT_S + 0.3
+        cycle.command("recover", {})
+        _until(stepper, lambda: cycle.state != "RECOVERING", 1.0)
+        assert cycle.state == "FAULT" and not cycle.supervisor.drives_enabled
+        last = cycle.supervisor.last_trip
+        assert last is not None and (last.reason, last.category) == (reasons.FORCE_CEILING, 0)
+        assert "recovery" in last.message
+        assert cycle.snapshot()["safety"]["recoveries"]["tripped"] == 1
+    finally:
+        cycle.close()
+
+
 def test_recovery_that_runs_out_of_distance_trips(config_dir: Path, tmp_path: Path) -> None:
     """With a 2 mm recovery distance the 5 mm step cannot be relieved: the recovery trips
     recovery_failed with the distance and the force in its message, and ends in FAULT with the
