@@ -40,6 +40,7 @@ CYCLES_PER_HOUR = int(3600 * RATE_HZ)
 RESULTS = Path(__file__).resolve().parent / "results_record.md"
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "sim.yaml"
 DAEMON_S = 120.0  # simulated seconds of the daemon-path log
+LEVELS = (3, 9, 19)
 
 
 LEVERS = """## What each lever saved (layout 1 -> 2)
@@ -133,10 +134,11 @@ def _per_channel(paths: list[Path], cycles: int) -> tuple[dict[str, tuple[float,
 
 
 def _size_breakdown(
-    path: Path, cycles: int, daemon_dir: Path
+    path: Path, cycles: int, daemon_dir: Path, cpu_us: dict[int, float]
 ) -> tuple[list[str], dict[int, float], tuple[float, float]]:
     """The per-channel table (synthetic and daemon log side by side), file bytes per cycle of
-    both, and the size of the synthetic file's chunks at other zstd levels relative to level 3."""
+    both, and the size of the synthetic file's chunks at other zstd levels relative to level 3
+    (with the compression's CPU time per cycle into ``cpu_us``)."""
     synthetic, synthetic_file = _per_channel([path], cycles)
     daemon, daemon_file = _per_channel(sorted(daemon_dir.glob("*.mcap")), cycles)
     rows = [
@@ -148,10 +150,13 @@ def _size_breakdown(
     scan = FileScan(path)
     chunks = [_chunk(body) for op, body in _records(data, scan) if op == OP_CHUNK][:600]
     raw_chunks = [_decompress(c) for c in chunks]
-    sizes = {}
-    for level in (3, 9, 19):
+    sizes: dict[int, float] = {}
+    cycles_in_chunks = len(raw_chunks) * RATE_HZ / 2  # chunks are closed every 0.5 s
+    for level in LEVELS:
         ctx = zstandard.ZstdCompressor(level=level)
+        started = time.thread_time()
         sizes[level] = sum(len(ctx.compress(c)) for c in raw_chunks)
+        cpu_us[level] = (time.thread_time() - started) / cycles_in_chunks * 1e6
     levels = {level: size / sizes[3] for level, size in sizes.items()}
     return rows, levels, (synthetic_file, daemon_file)
 
@@ -186,8 +191,9 @@ def main(argv: list[str] | None = None) -> int:
         paced = write_run(paced_dir, int(10 * RATE_HZ), pace=True)
         load_wall, load_cpu, loaded = _load(hour_dir)
         daemon_dir = _daemon_log(base / "daemon", DAEMON_S)
+        cpu_us: dict[int, float] = {}
         breakdown, levels, per_cycle = _size_breakdown(
-            written.files[0], int(DAEMON_S * RATE_HZ), daemon_dir
+            written.files[0], int(DAEMON_S * RATE_HZ), daemon_dir, cpu_us
         )
     per_hour_mb = size / 1e6 * CYCLES_PER_HOUR / cycles
     rows = [
@@ -235,7 +241,7 @@ the first {DAEMON_S:.0f} s compressed alone in 0.5 s chunks (the file interleave
 adds MCAP record headers, about 6 bytes per message after compression). "daemon" is a log written
 by the daemon's data path (`DataPathCycle` on config/sim.yaml, sim-daq backend, stepped offline,
 the paper task back to back with a 30 mm slide), to check that the synthetic signals are
-representative. Whole file: synthetic {per_cycle[0]:.1f} B/cycle, daemon {per_cycle[1]:.1f}
+representative. Whole file: synthetic {size / cycles:.1f} B/cycle, daemon {per_cycle[1]:.1f}
 B/cycle ({per_cycle[1] * CYCLES_PER_HOUR / 1e6:.1f} MB/h; stepped offline, so its wake-up latency
 is 0: the real daemon's adds about 3 B/cycle).
 
@@ -243,11 +249,20 @@ is 0: the real daemon's adds about 3 B/cycle).
 |---|---:|---:|---:|---:|
 """
         + "\n".join(breakdown)
-        + f"""
+        + """
 
-The synthetic file's first 600 chunks recompressed at zstd level 9 would make
-{per_hour_mb * levels[9]:.1f} MB/h, at level 19 {per_hour_mb * levels[19]:.1f} MB/h (the mcap
-writer always uses level 3).
+The synthetic file's first 600 chunks recompressed at other zstd levels (the python mcap writer
+always uses level 3 and has no option for it; the compression runs on the writer thread, and
+zstandard releases the GIL while it compresses):
+
+| zstd level | MB/h | compression CPU per cycle (us) |
+|---:|---:|---:|
+"""
+        + "\n".join(
+            f"| {level} | {per_hour_mb * levels[level]:.1f} | {cpu_us[level]:.0f} |"
+            for level in LEVELS
+        )
+        + f"""
 
 {LEVERS}
 Machine (`lscpu | head`):

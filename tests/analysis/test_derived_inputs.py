@@ -10,6 +10,7 @@ import numpy as np
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.config import load_config
 from irb6_hil.drivers.conversion import apply_xor, counts_to_wrench, xor_bits
+from irb6_hil.record.derived import LazyColumns
 from irb6_hil.record.replay_inputs import conversions_at, rebuild_wrench
 from irb6_hil.record.signals import CARTESIAN, COMMAND, JOINTS, MOTORS, SENSOR, TIMING
 from irb6_hil.runtime.cycle import DataPathCycle
@@ -91,3 +92,21 @@ def test_residual_of_a_float_not_from_counts_is_its_bits() -> None:
     assert rebuilt.tobytes() == actual.tobytes()
     exact = counts_to_wrench(counts, scale, offset)
     assert not xor_bits(exact, counts_to_wrench(counts, scale, offset)).any()
+
+
+def test_lazy_columns_compute_on_first_read_of_a_missing_column() -> None:
+    """Columns already there are read without computing; a missing one or iteration computes the
+    deferred ones once."""
+    calls: list[int] = []
+
+    def compute() -> dict[str, np.ndarray]:
+        calls.append(1)
+        return {"velocity": np.ones(3)}
+
+    columns = LazyColumns({"log_time_ns": np.arange(3)})
+    columns.defer(compute)
+    assert columns["log_time_ns"].size == 3
+    assert calls == []
+    assert "velocity" in columns
+    assert sorted(columns) == ["log_time_ns", "velocity"]
+    assert calls == [1]

@@ -12,13 +12,18 @@ analyst's arrays are what layout 1 logged (to within the old field's last digit)
   off (logged in units of the last digit, so the sum is the old field exactly);
 * ``/irb6/timing`` deadline: the message log time, which the loop sets to the deadline.
 
-The robot geometry comes from the resolved configuration in the log's metadata; a log without one
-(or with one this version cannot read) gets only the last two.
+The joint channel and the tool velocity are computed when their channel is first read
+(:class:`LazyColumns`), the others at load time.
+
+The robot geometry comes from the resolved configuration in the log's metadata (the IRb 6 defaults
+when it has no robot section); a log without a configuration, or with one this version cannot
+read, gets only the last two.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -60,7 +65,7 @@ def robot_model(config_json: str | None) -> Any:
     from irb6_hil.robot.config import RobotConfig
 
     try:
-        robot = json.loads(config_json).get("robot", {})
+        robot = json.loads(config_json).get("robot", {})  # none recorded: the IRb 6 defaults
         return RobotConfig.model_validate_json(json.dumps(robot))  # JSON mode: lists as tuples
     except (ValueError, TypeError, AttributeError):
         return None
@@ -81,22 +86,100 @@ def add_derived(channels: dict[str, Columns], config_json: str | None) -> None:
         motors["position"] = rebuild_motor_position(
             motors["counts"], motors["position_residual"], per_rad
         )
-    from irb6_hil.robot.kinematics import Kinematics
+    if JOINTS not in channels:
+        joint_columns = LazyColumns({"log_time_ns": motors["log_time_ns"]})
+        joint_columns.defer(lambda: _joints(robot, motors))
+        channels[JOINTS] = joint_columns
+    cartesian = channels.get(CARTESIAN)
+    if cartesian is not None and "velocity" not in cartesian:
+        lazy = LazyColumns(cartesian)
+        joints = channels[JOINTS]
+        lazy.defer(lambda: {"velocity": _tool_velocity(robot, joints, cartesian["log_time_ns"])})
+        channels[CARTESIAN] = lazy
+
+
+class LazyColumns(dict[str, npt.NDArray[Any]]):
+    """A channel's columns, some of them computed on first use (a read of a column that is not
+    there yet, or of the whole mapping).
+
+    The joint channel and the tool velocity cost about 2 us per cycle to derive; a run loaded for
+    its forces and timing never pays for them.
+    """
+
+    def __init__(self, columns: Columns) -> None:
+        super().__init__(columns)
+        self._pending: list[Callable[[], Columns]] = []
+
+    def defer(self, compute: Callable[[], Columns]) -> None:
+        """Add the columns ``compute()`` returns when the mapping is first read."""
+        self._pending.append(compute)
+
+    def _resolve(self) -> None:
+        while self._pending:
+            super().update(self._pending.pop(0)())
+
+    def __getitem__(self, key: str) -> npt.NDArray[Any]:
+        if not super().__contains__(key):  # columns already there are read without computing
+            self._resolve()
+        return super().__getitem__(key)
+
+    def __contains__(self, key: object) -> bool:
+        if not super().__contains__(key):
+            self._resolve()
+        return super().__contains__(key)
+
+    def __iter__(self) -> Iterator[str]:
+        self._resolve()
+        return super().__iter__()
+
+    def __len__(self) -> int:
+        self._resolve()
+        return super().__len__()
+
+    def get(self, key: str, default: Any = None) -> Any:
+        """As ``dict.get``, after computing what is pending."""
+        if not super().__contains__(key):
+            self._resolve()
+        return super().get(key, default)
+
+    def keys(self) -> Any:
+        """As ``dict.keys``, after computing what is pending."""
+        self._resolve()
+        return super().keys()
+
+    def values(self) -> Any:
+        """As ``dict.values``, after computing what is pending."""
+        self._resolve()
+        return super().values()
+
+    def items(self) -> Any:
+        """As ``dict.items``, after computing what is pending."""
+        self._resolve()
+        return super().items()
+
+
+def _joints(robot: Any, motors: Columns) -> Columns:
     from irb6_hil.robot.motors import MotorMap
 
     motor_map = MotorMap(robot)
-    if JOINTS not in channels:
-        with np.errstate(invalid="ignore"):  # NaN angles stay NaN
-            q = motor_map.motors_to_joints(motors["position"])
-            qdot = motor_map.motor_to_joint_velocity(q, motors["velocity"])
-        channels[JOINTS] = {"position": q, "velocity": qdot, "log_time_ns": motors["log_time_ns"]}
-    cartesian = channels.get(CARTESIAN)
-    if cartesian is not None and "velocity" not in cartesian:
-        joints = channels[JOINTS]
-        take = np.searchsorted(joints["log_time_ns"], cartesian["log_time_ns"])
-        take = np.minimum(take, max(joints["log_time_ns"].size - 1, 0))
-        jac = Kinematics(robot).jacobian(joints["position"][take])
-        cartesian["velocity"] = np.einsum("nij,nj->ni", jac[:, :3], joints["velocity"][take])
+    with np.errstate(invalid="ignore"):  # NaN angles stay NaN
+        q = motor_map.motors_to_joints(motors["position"])
+        qdot = motor_map.motor_to_joint_velocity(q, motors["velocity"])
+    return {"position": q, "velocity": qdot}
+
+
+def _tool_velocity(
+    robot: Any, joints: Columns, log_time_ns: npt.NDArray[np.int64]
+) -> npt.NDArray[np.float64]:
+    from irb6_hil.robot.kinematics import Kinematics
+
+    take = np.searchsorted(joints["log_time_ns"], log_time_ns)
+    take = np.minimum(take, max(joints["log_time_ns"].size - 1, 0))
+    jac = Kinematics(robot).jacobian(joints["position"][take])
+    velocity: npt.NDArray[np.float64] = np.einsum(
+        "nij,nj->ni", jac[:, :3], joints["velocity"][take]
+    )
+    return velocity
 
 
 def _raw_commands(command: Columns | None) -> None:
