@@ -23,6 +23,10 @@ run_pytest() {
 if [ "${1:-}" = "--in-guest" ]; then
     shift
     has_vcan || { echo "run_socketcan: no AF_CAN/vcan0 in the guest"; exit 3; }
+    # The guest's CPU is emulated and differs from the host's, so numba would recompile every
+    # kernel here (minutes under emulation). These tests check the CAN transport; the kernels run
+    # as plain Python instead, which tests/control/test_kernels.py shows gives the same bits.
+    export NUMBA_DISABLE_JIT=1
     echo "$MARK (guest)"
     run_pytest --junitxml="$WORK/socketcan-junit.xml" "$@"
 fi
