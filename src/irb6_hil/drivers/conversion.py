@@ -32,10 +32,17 @@ class CountConversion(Protocol):
         ...
 
 
-def counts_to_wrench(raw: npt.ArrayLike, scale: FloatArray, offset: FloatArray) -> FloatArray:
-    """The wrench of raw counts: ``raw * scale - offset`` (the sim-daq, JR3 and CAN drivers)."""
-    wrench: FloatArray = np.asarray(raw) * scale - offset
-    return wrench
+def counts_to_wrench(
+    raw: npt.ArrayLike, scale: FloatArray, offset: FloatArray, out: FloatArray | None = None
+) -> FloatArray:
+    """The wrench of raw counts: ``raw * scale - offset`` (the sim-daq, JR3 and CAN drivers);
+    ``out`` (float64, the shape of the result) saves the allocation, not a bit of the result."""
+    if out is None:
+        wrench: FloatArray = np.asarray(raw) * scale - offset
+        return wrench
+    np.multiply(raw, scale, out=out)
+    np.subtract(out, offset, out=out)
+    return out
 
 
 def counts_per_rad(counts_per_rev: int) -> float:
@@ -43,10 +50,15 @@ def counts_per_rad(counts_per_rev: int) -> float:
     return counts_per_rev / (2.0 * math.pi)
 
 
-def counts_to_rad(counts: npt.ArrayLike, per_rad: float) -> FloatArray:
+def counts_to_rad(
+    counts: npt.ArrayLike, per_rad: float, out: FloatArray | None = None
+) -> FloatArray:
     """Motor angles of encoder counts: ``counts / counts_per_rad`` (sim-daq and CAN drivers)."""
-    angles: FloatArray = np.asarray(counts) / per_rad
-    return angles
+    if out is None:
+        angles: FloatArray = np.asarray(counts) / per_rad
+        return angles
+    np.divide(counts, per_rad, out=out)
+    return out
 
 
 def xor_bits(actual: npt.ArrayLike, predicted: npt.ArrayLike) -> npt.NDArray[np.int32]:

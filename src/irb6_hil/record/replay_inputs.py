@@ -28,7 +28,6 @@ from irb6_hil.drivers.conversion import (
     counts_per_rad,
     counts_to_rad,
     counts_to_wrench,
-    xor_bits,
 )
 from irb6_hil.record.cycle_record import CycleRecord
 from irb6_hil.record.signals import LOG_INFO, SENSOR_CONVERSION
@@ -44,12 +43,15 @@ class InputResiduals:
         self.counts_per_rad = counts_per_rad(counts_per_rev)
         self._scale = np.zeros(6)  # the conversion as last logged
         self._offset = np.zeros(6)
-        self._logged = False
+        self._logged_values: list[float] | None = None
         self._source: object = None
         self._converts = False
         self._previous_wake_ns: int | None = None
+        # preallocated: the loop thread allocates nothing here
+        self._wrench = np.zeros(6)
+        self._angles = np.zeros(0)
         self._period = np.zeros(1)
-        self._predicted = np.zeros(1)
+        self._xor = np.zeros(6, dtype=np.int64)
 
     def fill(  # noqa: PLR0917 - what one cycle read, as the data path holds it
         self,
@@ -63,31 +65,41 @@ class InputResiduals:
     ) -> None:
         """Residuals of this cycle (``rec.sensor_counts``, ``rec.motor_counts`` already set)."""
         self._update_conversion(sensor, recorder, rec.log_time_ns)
-        predicted = counts_to_wrench(rec.sensor_counts, self._scale, self._offset)
-        rec.sensor_wrench_residual[:] = xor_bits(wrench, predicted)
-        angles = counts_to_rad(rec.motor_counts, self.counts_per_rad)
-        rec.motor_position_residual[:] = xor_bits(motor_position, angles)
+        counts_to_wrench(rec.sensor_counts, self._scale, self._offset, out=self._wrench)
+        rec.sensor_wrench_residual[:] = self._residual(wrench, self._wrench)
+        if self._angles.shape != motor_position.shape:
+            self._angles = np.zeros(motor_position.shape)
+        counts_to_rad(rec.motor_counts, self.counts_per_rad, out=self._angles)
+        rec.motor_position_residual[:] = self._residual(motor_position, self._angles)
         previous, self._previous_wake_ns = self._previous_wake_ns, wake_ns
-        self._period[0] = period_s
-        self._predicted[0] = 0.0 if previous is None else (wake_ns - previous) / 1e9
-        rec.period_residual[:] = xor_bits(self._period, self._predicted)
+        self._period[0] = 0.0 if previous is None else (wake_ns - previous) / 1e9
+        rec.period_residual[:] = self._residual(np.array([period_s]), self._period)
+
+    def _residual(self, actual: FloatArray, predicted: FloatArray) -> npt.NDArray[np.int32]:
+        n = predicted.size
+        if self._xor.size < n:
+            self._xor = np.zeros(n, dtype=np.int64)
+        out = self._xor[:n]
+        if actual.dtype != np.float64 or not actual.flags.c_contiguous:
+            actual = np.ascontiguousarray(actual, dtype=np.float64)
+        np.bitwise_xor(actual.view(np.int64), predicted.view(np.int64), out=out)
+        return out.view(np.int32)
 
     def _update_conversion(self, sensor: object, recorder: Any, log_time_ns: int) -> None:
         if sensor is not self._source:
             self._source, self._converts = sensor, isinstance(sensor, CountConversion)
         if self._converts:
             scale, offset = sensor.conversion  # type: ignore[attr-defined]
-            if (
-                self._logged
-                and np.array_equal(scale, self._scale)
-                and np.array_equal(offset, self._offset)
-            ):
+            values = [*scale.tolist(), *offset.tolist()]  # cheaper than two array_equal
+            if values == self._logged_values:
                 return
             self._scale = np.array(scale, dtype=np.float64)
             self._offset = np.array(offset, dtype=np.float64)
-        elif self._logged:
+        elif self._logged_values is not None:
             return
-        self._logged = True
+        else:
+            values = []
+        self._logged_values = values
         if recorder is not None:
             recorder.log(LOG_INFO, conversion_message(self._scale, self._offset),
                          name=SENSOR_CONVERSION, log_time_ns=log_time_ns)  # fmt: skip
