@@ -40,7 +40,7 @@ CYCLES_PER_HOUR = int(3600 * RATE_HZ)
 RESULTS = Path(__file__).resolve().parent / "results_record.md"
 CONFIG = Path(__file__).resolve().parents[1] / "config" / "sim.yaml"
 DAEMON_S = 120.0  # simulated seconds of the daemon-path log
-LEVELS = (3, 9, 19)
+LEVELS = (3, 9, 15, 19)
 
 
 LEVERS = """## What each lever saved (layout 1 -> 2)
@@ -58,11 +58,12 @@ headers (that reproduced the real file within 0.2 %): the layout-1 file was 275 
 | motor angles from the counts, tool velocity from the Jacobian, deadline = log time | ~12 |
 | kp, kd one digit less; q to 0.01; f, xR, xC, path to 1 um; compute to 1 us | ~8 |
 
-Levers measured but not taken: zstd level 9 / 19 on the same chunks (0.88 / 0.78 of level 3; the
-python mcap writer has no level option); 1 s chunks instead of 0.5 s (-3 % at level 3, doubles
-what a SIGKILL loses); merging the nine topics into six (-6 B/cycle) or one (-24 B/cycle): every
-message costs about 6 B of compressed MCAP header, but the topics are the issue's channels.
-Even one topic at level 19 with 1 s chunks measured 89 B/cycle (38.6 MB/h) on this log.
+Then zstd level 15 instead of 3 (the recorder's own chunk writer): about a quarter off the file
+(table above). Levers measured but not taken: level 19 (1 % more for four times the CPU); 1 s
+chunks instead of 0.5 s (-3 % at level 3; a SIGKILL would lose up to a second); merging the eight
+topics into six (-6 B/cycle at level 3) or one (-24 B/cycle): every message costs about 6 B of
+compressed MCAP header, but the topics are the issue's channels. Even one topic at level 19 with
+1 s chunks measured 89 B/cycle (38.6 MB/h) on this log.
 """
 
 
@@ -137,8 +138,8 @@ def _size_breakdown(
     path: Path, cycles: int, daemon_dir: Path, cpu_us: dict[int, float]
 ) -> tuple[list[str], dict[int, float], tuple[float, float]]:
     """The per-channel table (synthetic and daemon log side by side), file bytes per cycle of
-    both, and the size of the synthetic file's chunks at other zstd levels relative to level 3
-    (with the compression's CPU time per cycle into ``cpu_us``)."""
+    both, and the size of the synthetic file's chunks at other zstd levels relative to the
+    recorder's (with the compression's CPU time per cycle into ``cpu_us``)."""
     synthetic, synthetic_file = _per_channel([path], cycles)
     daemon, daemon_file = _per_channel(sorted(daemon_dir.glob("*.mcap")), cycles)
     rows = [
@@ -157,7 +158,8 @@ def _size_breakdown(
         started = time.thread_time()
         sizes[level] = sum(len(ctx.compress(c)) for c in raw_chunks)
         cpu_us[level] = (time.thread_time() - started) / cycles_in_chunks * 1e6
-    levels = {level: size / sizes[3] for level, size in sizes.items()}
+    own = sizes[RecordConfig().zstd_level]
+    levels = {level: size / own for level, size in sizes.items()}
     return rows, levels, (synthetic_file, daemon_file)
 
 
@@ -209,8 +211,9 @@ def main(argv: list[str] | None = None) -> int:
 Date: {datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")}. Python {platform.python_version()},
 numpy {np.__version__}. Produced by `python -m benchmarks.bench_record`.
 Synthetic signals from `irb6_hil.record.synthetic` (a repeated 10 s contact task with the sensor
-model's 0.1 N noise and FS/16384 quantisation), written through the real `Recorder`
-(zstd chunks closed every 0.5 s of log time, fsync on), {cycles} cycles = {cycles / RATE_HZ:.0f} s.
+model's 0.1 N noise and FS/32768 quantisation), written through the real `Recorder`
+(zstd level {RecordConfig().zstd_level} chunks closed every 0.5 s of log time, fsync on),
+{cycles} cycles = {cycles / RATE_HZ:.0f} s.
 
 | measurement | result | target |
 |---|---:|---:|
@@ -251,9 +254,10 @@ is 0: the real daemon's adds about 3 B/cycle).
         + "\n".join(breakdown)
         + """
 
-The synthetic file's first 600 chunks recompressed at other zstd levels (the python mcap writer
-always uses level 3 and has no option for it; the compression runs on the writer thread, and
-zstandard releases the GIL while it compresses):
+The synthetic file's first 600 chunks recompressed at other zstd levels, relative to the file's
+level (`record.zstd_level`, default 15; the python mcap library's writer always used level 3, so
+the recorder writes its files with `record.mcap_writer`). The compression runs on the writer
+thread; zstandard releases the GIL while it compresses:
 
 | zstd level | MB/h | compression CPU per cycle (us) |
 |---:|---:|---:|

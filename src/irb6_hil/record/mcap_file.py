@@ -14,10 +14,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
-from mcap.writer import CompressionType, IndexType, Writer
-
 from irb6_hil.record.codec import ChannelEncoder, json_schema
 from irb6_hil.record.cycle_record import RecordLayout
+from irb6_hil.record.mcap_writer import ChunkedWriter
 from irb6_hil.record.signals import (
     CHANNEL_CLAMPS_KEY,
     CHANNEL_LAYOUT_KEY,
@@ -36,10 +35,8 @@ from irb6_hil.record.signals import (
 
 Opener = Callable[[Path], IO[bytes]]
 # Message indexes would cost 16 bytes per message, more than a compressed message: the loader frames
-# messages itself and Foxglove reads chunk-indexed files, so only chunk/metadata/attachment indexes.
-INDEXES = IndexType.CHUNK | IndexType.METADATA | IndexType.ATTACHMENT
-# Chunks are closed by the recorder's flush timer, not by size; this is only a safety net.
-CHUNK_SIZE = 64 * 1024 * 1024
+# messages itself and Foxglove reads chunk-indexed files, so only chunk/metadata/attachment indexes
+# (record.mcap_writer). Chunks are closed by the recorder's flush timer.
 
 
 def open_binary(path: Path) -> IO[bytes]:
@@ -71,6 +68,7 @@ class LogFile:
         encoders: Sequence[ChannelEncoder],
         layout: RecordLayout,
         create_time_ns: int,
+        zstd_level: int = 3,
     ) -> None:
         self.path = path
         self.index = index
@@ -85,13 +83,8 @@ class LogFile:
         except (OSError, AttributeError):  # an in-memory or wrapped stream: nothing to fsync
             self._fileno = None
         try:
-            self._writer = Writer(
-                self._stream,
-                chunk_size=CHUNK_SIZE,
-                compression=CompressionType.ZSTD,
-                index_types=INDEXES,
-            )
-            self._writer.start(profile="", library=header.library)
+            self._writer = ChunkedWriter(self._stream, zstd_level)
+            self._writer.start(header.library)
             self.channel_ids = self._register(encoders, layout)
             metadata = dict(header.run_metadata, file_index=str(index))
             metadata["layout_version"] = LAYOUT_VERSION
@@ -151,7 +144,7 @@ class LogFile:
 
     def flush(self, fsync: bool) -> None:
         """Close the current chunk, write it out, and optionally fsync."""
-        self._writer.flush()  # type: ignore[no-untyped-call]
+        self._writer.flush()
         if fsync and self._fileno is not None:
             os.fsync(self._fileno)
         self.bytes_at_flush = self._stream.tell()
@@ -160,7 +153,7 @@ class LogFile:
         """Write the summary and footer and close the file."""
         self.closed = True
         try:
-            self._writer.finish()  # type: ignore[no-untyped-call]
+            self._writer.finish()
             self._stream.flush()
             if fsync and self._fileno is not None:
                 os.fsync(self._fileno)

@@ -129,6 +129,7 @@ class BatchWriter:
                 encoders=self.encoders,
                 layout=self._layout,
                 create_time_ns=time.time_ns(),
+                zstd_level=self._config.zstd_level,
             )
         except OSError as err:
             self.file = None

@@ -1,0 +1,242 @@
+"""A chunked MCAP writer with a zstd level of our choice, built from the mcap library's records.
+
+The mcap package's ``Writer`` compresses chunks at zstd's default level 3 and has no option for
+it; at level 15 the recorder's chunks come out about a quarter smaller for about 0.3 ms of
+writer-thread CPU per cycle (benchmarks/results_record.md). This writer does what the recorder
+needs and no more: schemas and channels once at the top of the data section, metadata and
+attachments, messages in chunks that the caller closes (``flush``), and a summary with schemas,
+channels, statistics, chunk, metadata and attachment indexes and summary offsets (no message
+indexes: see ``record.mcap_file``). Chunks carry the CRC of their records. Record layouts are the
+mcap library's (``mcap.records``); messages are packed here, the only per-cycle path.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections import defaultdict
+from typing import IO
+
+import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    McapRecord,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+MAGIC = b"\x89MCAP0\r\n"
+_MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish time
+
+
+class ChunkedWriter:
+    """Writes one MCAP file to ``stream``; every method may raise OSError from the stream."""
+
+    def __init__(self, stream: IO[bytes], zstd_level: int) -> None:
+        self._stream = stream
+        self._compressor = zstandard.ZstdCompressor(level=zstd_level)
+        self._position = 0  # bytes written: record offsets, without relying on tell()
+        self._schemas: list[Schema] = []
+        self._channels: list[Channel] = []
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._attachment_indexes: list[AttachmentIndex] = []
+        self._counts: defaultdict[int, int] = defaultdict(int)
+        self._chunk = bytearray()
+        self._chunk_start = self._chunk_end = 0
+        self._first_time: int | None = None
+        self._last_time = 0
+        self._stats = {"messages": 0, "chunks": 0, "metadata": 0, "attachments": 0}
+
+    def _write(self, data: bytes | bytearray) -> None:
+        self._stream.write(data)
+        self._position += len(data)
+
+    def _record(self, record: McapRecord) -> int:
+        """Write one record at the top level; returns its length."""
+        builder = RecordBuilder()
+        record.write(builder)
+        data: bytes = builder.end()  # type: ignore[no-untyped-call]
+        self._write(data)
+        return len(data)
+
+    def start(self, library: str) -> None:
+        """Magic and header."""
+        self._write(MAGIC)
+        self._record(Header(profile="", library=library))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        """A schema record now; returns its id."""
+        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+        self._schemas.append(schema)
+        self._record(schema)
+        return schema.id
+
+    def register_channel(
+        self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]
+    ) -> int:
+        """A channel record now; returns its id."""
+        channel = Channel(
+            id=len(self._channels) + 1,
+            topic=topic,
+            message_encoding=message_encoding,
+            metadata=metadata,
+            schema_id=schema_id,
+        )
+        self._channels.append(channel)
+        self._record(channel)
+        return channel.id
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """A metadata record, indexed in the summary."""
+        offset = self._position
+        length = self._record(Metadata(name=name, metadata=data))
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
+        self._stats["metadata"] += 1
+
+    def add_attachment(
+        self, *, create_time: int, log_time: int, name: str, media_type: str, data: bytes
+    ) -> None:
+        """An attachment record, indexed in the summary."""
+        offset = self._position
+        length = self._record(
+            Attachment(
+                create_time=create_time,
+                log_time=log_time,
+                name=name,
+                media_type=media_type,
+                data=data,
+            )
+        )
+        self._attachment_indexes.append(
+            AttachmentIndex(
+                offset=offset,
+                length=length,
+                create_time=create_time,
+                log_time=log_time,
+                data_size=len(data),
+                name=name,
+                media_type=media_type,
+            )
+        )
+        self._stats["attachments"] += 1
+
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int
+    ) -> None:
+        """Append a message to the open chunk (nothing reaches the stream before ``flush``)."""
+        if not self._chunk:
+            self._chunk_start = log_time
+            self._chunk_end = log_time
+        self._chunk_start = min(self._chunk_start, log_time)
+        self._chunk_end = max(self._chunk_end, log_time)
+        self._chunk += _MESSAGE.pack(
+            Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time
+        )
+        self._chunk += data
+        self._counts[channel_id] += 1
+        self._stats["messages"] += 1
+        if self._first_time is None:
+            self._first_time = log_time
+        self._first_time = min(self._first_time, log_time)
+        self._last_time = max(self._last_time, log_time)
+
+    def flush(self) -> None:
+        """Compress and write the open chunk (if it has messages), then flush the stream."""
+        if self._chunk:
+            records = bytes(self._chunk)
+            self._chunk = bytearray()
+            compressed = self._compressor.compress(records)
+            chunk = Chunk(
+                compression="zstd",
+                data=compressed,
+                message_start_time=self._chunk_start,
+                message_end_time=self._chunk_end,
+                uncompressed_crc=zlib.crc32(records),
+                uncompressed_size=len(records),
+            )
+            offset = self._position
+            length = self._record(chunk)
+            self._chunk_indexes.append(
+                ChunkIndex(
+                    message_start_time=self._chunk_start,
+                    message_end_time=self._chunk_end,
+                    chunk_start_offset=offset,
+                    chunk_length=length,
+                    message_index_offsets={},
+                    message_index_length=0,
+                    compression="zstd",
+                    compressed_size=len(compressed),
+                    uncompressed_size=len(records),
+                )
+            )
+            self._stats["chunks"] += 1
+        self._stream.flush()
+
+    def finish(self) -> None:
+        """The open chunk, the data end, the summary and the footer."""
+        self.flush()
+        self._record(DataEnd(data_section_crc=0))
+        summary_start = self._position
+        builder = RecordBuilder()
+        offsets: list[SummaryOffset] = []
+        groups: list[tuple[int, list[McapRecord]]] = [
+            (Opcode.SCHEMA, list(self._schemas)),
+            (Opcode.CHANNEL, list(self._channels)),
+            (Opcode.STATISTICS, [self._statistics()]),
+            (Opcode.CHUNK_INDEX, list(self._chunk_indexes)),
+            (Opcode.ATTACHMENT_INDEX, list(self._attachment_indexes)),
+            (Opcode.METADATA_INDEX, list(self._metadata_indexes)),
+        ]
+        for opcode, records in groups:
+            start = builder.count
+            for record in records:
+                record.write(builder)
+            offsets.append(
+                SummaryOffset(
+                    group_opcode=opcode,
+                    group_start=summary_start + start,
+                    group_length=builder.count - start,
+                )
+            )
+        summary_offset_start = summary_start + builder.count
+        for offset in offsets:
+            offset.write(builder)
+        summary: bytes = builder.end()  # type: ignore[no-untyped-call]
+        footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(summary))
+        self._write(summary)
+        self._record(
+            Footer(
+                summary_start=summary_start,
+                summary_offset_start=summary_offset_start,
+                summary_crc=crc,
+            )
+        )
+        self._write(MAGIC)
+        self._stream.flush()
+
+    def _statistics(self) -> Statistics:
+        return Statistics(
+            attachment_count=self._stats["attachments"],
+            channel_count=len(self._channels),
+            channel_message_counts=dict(self._counts),
+            chunk_count=self._stats["chunks"],
+            message_count=self._stats["messages"],
+            message_end_time=self._last_time,
+            message_start_time=self._first_time or 0,
+            metadata_count=self._stats["metadata"],
+            schema_count=len(self._schemas),
+        )
