@@ -45,7 +45,7 @@ class ControlCycle(Protocol):
 
     @property
     def state(self) -> str:
-        """Supervisor state: IDLE, RUNNING, STOPPING or FAULT."""
+        """Supervisor state: IDLE, RUNNING, STOPPING, FAULT or RECOVERING (backing off a force)."""
 
     def request_stop(self) -> None:
         """Begin a controlled stop (SIGTERM, SIGINT, --duration elapsed)."""
