@@ -38,6 +38,12 @@ class RealtimeConfig(Section):
         le=1.0,
         description="collect garbage only when at least this fraction of the period is left",
     )
+    heap_trim_interval_s: float = Field(
+        default=10.0,
+        ge=0.0,
+        description="return the C heap's free pages to the OS this often (glibc malloc_trim, "
+        "on the daemon's main thread; without it the recorder's malloc arena creeps up); 0 = never",
+    )
     gil_switch_interval_s: float = Field(
         default=0.0005,
         gt=0.0,

@@ -31,6 +31,7 @@ from irb6_hil.runtime.config import RuntimeConfig
 from irb6_hil.runtime.control_socket import ControlSocketServer
 from irb6_hil.runtime.cycle_api import ControlCycle, SlotInfo
 from irb6_hil.runtime.realtime import (
+    HeapTrimmer,
     RealtimeReport,
     SlackCollector,
     apply_realtime,
@@ -94,6 +95,7 @@ class Daemon:
         self._loop_notifier: _LoopNotifier | None = None
         self._result = DaemonResult()
         self._started_ns = 0
+        self._trimmer = HeapTrimmer(config.realtime.heap_trim_interval_s)
         self._overrun_log = ThrottledEvent(
             _log, "loop.overrun", config.overrun.log_interval_s, clock=self._clock.now_ns
         )
@@ -126,6 +128,8 @@ class Daemon:
             realtime=self._realtime.as_dict(),
             watchdog_pings=self._loop_notifier.watchdog_sent if self._loop_notifier else 0,
             commands_applied=self.commands.applied,
+            heap_trims=self._trimmer.trims,
+            heap_trim_longest_ms=round(self._trimmer.longest_s * 1e3, 3),
         )
         reply["runtime"] = runtime
         return reply
@@ -145,6 +149,7 @@ class Daemon:
                 # a signal sent to the process is delivered to this (waiting) thread and
                 # interrupts the wait at once; the timeout only bounds the odd other case
                 loop.join(1.0)
+                self._trimmer.maybe_trim()  # this idle thread may wait on malloc's locks
         finally:
             if self._server is not None:
                 self._server.stop()

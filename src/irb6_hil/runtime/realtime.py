@@ -13,6 +13,8 @@ import ctypes.util
 import gc
 import os
 import sys
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -175,6 +177,56 @@ class SlackCollector:
         else:
             return False
         self.collections += 1
+        return True
+
+
+class HeapTrimmer:
+    """Hands the C heap's free pages back to the OS every ``interval_s`` (glibc ``malloc_trim``).
+
+    Why: glibc keeps a freed page of a malloc arena resident unless it lies at the arena's top.
+    The recorder's writer thread builds, compresses and copies each MCAP chunk (tens of kB, twice
+    a second) in its own arena; long-lived blocks land between those buffers, so the arena's
+    resident size ratchets up by 0.1-0.4 MB/min although nothing is leaked (measured with
+    ``benchmarks/memprobe.py``: the growth is all in that arena, and ``malloc_trim`` removes it).
+    ``malloc_trim(0)`` also returns free pages from the middle of every arena.
+
+    Not real-time: it locks each arena in turn while it trims it (the whole call took at most
+    0.7 ms here; ``longest_s``), so call :meth:`maybe_trim` from a thread that may wait, never
+    from the loop thread. Where the C library has no ``malloc_trim`` (not glibc) it does nothing.
+    Pages locked by mlockall cannot be released this way (madvise refuses locked pages).
+    """
+
+    __slots__ = ("_clock", "_interval_s", "_next_s", "_trim", "longest_s", "trims")
+
+    def __init__(
+        self,
+        interval_s: float,
+        clock: Callable[[], float] = time.monotonic,
+        trim: Callable[[int], int] | None = None,  # default: glibc's malloc_trim
+    ) -> None:
+        self._interval_s = interval_s
+        self._clock = clock
+        self._next_s = clock() + interval_s
+        self._trim = trim if interval_s > 0 else None
+        if interval_s > 0 and trim is None:
+            try:
+                libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+                self._trim = libc.malloc_trim
+            except (OSError, AttributeError):
+                _log.info("realtime.heap_trim_unavailable")
+        self.trims = 0
+        self.longest_s = 0.0
+
+    def maybe_trim(self) -> bool:
+        """Trim if the interval has passed; True if it trimmed."""
+        now = self._clock()
+        if self._trim is None or now < self._next_s:
+            return False
+        self._next_s = now + self._interval_s
+        started = time.perf_counter()
+        self._trim(0)
+        self.longest_s = max(self.longest_s, time.perf_counter() - started)
+        self.trims += 1
         return True
 
 
