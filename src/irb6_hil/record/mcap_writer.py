@@ -39,6 +39,9 @@ from mcap.records import (
 
 MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish time
+# A file's chunk indexes wait for its summary, one per flush (7200 an hour): packed they take 48
+# bytes each instead of a ChunkIndex object's ~430 (benchmarks/memprobe.py, the soak's RSS).
+_CHUNK_INDEX = struct.Struct("<6Q")  # start, end time; offset, length; compressed, uncompressed
 
 
 class ChunkedWriter:
@@ -50,7 +53,7 @@ class ChunkedWriter:
         self._position = 0  # bytes written: record offsets, without relying on tell()
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
+        self._chunk_indexes = bytearray()  # _CHUNK_INDEX entries
         self._metadata_indexes: list[MetadataIndex] = []
         self._attachment_indexes: list[AttachmentIndex] = []
         self._counts: defaultdict[int, int] = defaultdict(int)
@@ -169,18 +172,8 @@ class ChunkedWriter:
             )
             offset = self._position
             length = self._record(chunk)
-            self._chunk_indexes.append(
-                ChunkIndex(
-                    message_start_time=self._chunk_start,
-                    message_end_time=self._chunk_end,
-                    chunk_start_offset=offset,
-                    chunk_length=length,
-                    message_index_offsets={},
-                    message_index_length=0,
-                    compression="zstd",
-                    compressed_size=len(compressed),
-                    uncompressed_size=len(records),
-                )
+            self._chunk_indexes += _CHUNK_INDEX.pack(
+                self._chunk_start, self._chunk_end, offset, length, len(compressed), len(records)
             )
             self._stats["chunks"] += 1
         self._stream.flush()
@@ -196,7 +189,7 @@ class ChunkedWriter:
             (Opcode.SCHEMA, list(self._schemas)),
             (Opcode.CHANNEL, list(self._channels)),
             (Opcode.STATISTICS, [self._statistics()]),
-            (Opcode.CHUNK_INDEX, list(self._chunk_indexes)),
+            (Opcode.CHUNK_INDEX, self._chunk_index_records()),
             (Opcode.ATTACHMENT_INDEX, list(self._attachment_indexes)),
             (Opcode.METADATA_INDEX, list(self._metadata_indexes)),
         ]
@@ -227,6 +220,24 @@ class ChunkedWriter:
         )
         self._write(MAGIC)
         self._stream.flush()
+
+    def _chunk_index_records(self) -> list[McapRecord]:
+        return [
+            ChunkIndex(
+                message_start_time=start,
+                message_end_time=end,
+                chunk_start_offset=offset,
+                chunk_length=length,
+                message_index_offsets={},
+                message_index_length=0,
+                compression="zstd",
+                compressed_size=compressed,
+                uncompressed_size=uncompressed,
+            )
+            for start, end, offset, length, compressed, uncompressed in _CHUNK_INDEX.iter_unpack(
+                self._chunk_indexes
+            )
+        ]
 
     def _statistics(self) -> Statistics:
         return Statistics(
