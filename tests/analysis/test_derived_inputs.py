@@ -10,9 +10,10 @@ import numpy as np
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.config import load_config
 from irb6_hil.drivers.conversion import apply_xor, counts_to_wrench, xor_bits
-from irb6_hil.record.derived import LazyColumns
+from irb6_hil.record.derived import LazyColumns, robot_model
 from irb6_hil.record.replay_inputs import conversions_at, rebuild_wrench
 from irb6_hil.record.signals import CARTESIAN, COMMAND, JOINTS, MOTORS, SENSOR, TIMING
+from irb6_hil.robot.motors import MotorMap
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper
 
@@ -59,8 +60,8 @@ def test_sim_daq_residuals_are_zero_and_rebuild_the_drivers_floats(
 ) -> None:
     """sim-daq converts counts as drivers.conversion does: every residual is zero (but the first
     period's), and the wrench and motor angles rebuilt from the counts equal the driver's bits,
-    across a tare that changes the offset; joint angles derived by the loader equal the loop's
-    to within the old 1 urad field."""
+    across a tare that changes the offset; the logged joint angles (layout 3) equal the loop's
+    and the motor map of the rebuilt motor angles to within half their 1 urad digit."""
     run_dir, seen = _run(config_dir, tmp_path)
     run = load_log(run_dir)
     sensor, motors, timing = run.channels[SENSOR], run.channels[MOTORS], run.channels[TIMING]
@@ -73,7 +74,13 @@ def test_sim_daq_residuals_are_zero_and_rebuild_the_drivers_floats(
     wrench = rebuild_wrench(sensor["counts"], sensor["wrench_residual"], scale, offset)
     assert wrench.tobytes() == np.array(seen["wrench"]).tobytes()
     assert motors["position"].tobytes() == np.array(seen["motors"]).tobytes()
-    assert np.abs(run.channels[JOINTS]["position"] - np.array(seen["joints"])).max() < 5e-7
+    joints = run.channels[JOINTS]
+    assert np.abs(joints["position"] - np.array(seen["joints"])).max() < 5e-7
+    from_counts = MotorMap(robot_model(run.metadata["config"]["json"])).motors_to_joints(
+        motors["position"]
+    )
+    assert np.abs(joints["position"] - from_counts).max() < 5e-7
+    assert np.isfinite(joints["velocity"]).all()
     assert run.channels[CARTESIAN]["velocity"].shape == (300, 3)
     assert np.array_equal(timing["deadline"], timing["log_time_ns"])
     command = run.channels[COMMAND]

@@ -7,7 +7,7 @@ import re
 from pathlib import Path
 
 from irb6_hil.record.cycle_record import RecordLayout
-from irb6_hil.record.signals import CHANNELS, EVENTS, GAP
+from irb6_hil.record.signals import CHANNELS, EVENTS, GAP, JOINTS
 
 LAYOUT_FILE = Path(__file__).resolve().parents[2] / "foxglove" / "irb6-hil-layout.json"
 PATH = re.compile(r"^(?P<topic>/[\w/]+)\.(?P<key>\w+)(?:\[(?P<index>\d+)\])?$")
@@ -41,3 +41,10 @@ def test_every_message_path_exists() -> None:
     assert checked > 20
     assert sorted(_panel_ids(layout["layout"])) == sorted(layout["configById"])
     assert any(c.get("topicPath") == GAP for c in layout["configById"].values())
+
+
+def test_a_panel_plots_every_joint_angle() -> None:
+    """One plot shows all five logged joint angles (what a joint-limit trip is read from)."""
+    layout = json.loads(LAYOUT_FILE.read_text())
+    plotted = {e["value"] for c in layout["configById"].values() for e in c.get("paths", [])}
+    assert {f"{JOINTS}.position[{i}]" for i in range(5)} <= plotted

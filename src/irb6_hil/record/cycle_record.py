@@ -107,10 +107,11 @@ class CycleRecord:
     sensor_wrench: FloatArray = field(default_factory=_zeros)  # (6,) filtered, base frame
     sensor_fresh: bool = False
     sensor_status: int = 0
-    # motors (angles and joint states are derived from the counts by the loader)
+    # motors (the loader derives their angles from the counts, joint velocities from both)
     motor_velocity: FloatArray = field(default_factory=_zeros)  # (n_motors,) rad/s
     motor_counts: IntArray = field(default_factory=_izeros)  # (n_motors,) encoder counts
     motor_flags: IntArray = field(default_factory=_izeros)  # (3,) fresh, enabled, fault
+    joint_position: FloatArray = field(default_factory=_zeros)  # (n_joints,) rad, from the motors
     # Cartesian tool state
     tool_position: FloatArray = field(default_factory=_zeros)  # (3,) m
     # controller internals, one entry per Cartesian axis

@@ -5,8 +5,9 @@ analyst's arrays are what layout 1 logged (to within the old field's last digit)
 
 * ``/irb6/motors`` position: the encoder counts through the drivers' own conversion with the logged
   XOR residual applied, i.e. the driver's float64 bit for bit;
-* ``/irb6/joints`` position and velocity: the motor map of those angles and of the logged motor
-  velocities (``robot.motors.MotorMap``, vectorised);
+* ``/irb6/joints`` velocity: the motor map of the joint angles and the logged motor velocities
+  (``robot.motors.MotorMap``, vectorised); the joint angles too (the motor map of the motor
+  angles) in a layout-2 log, which has no joint channel (layout 3 logs them to 1 urad);
 * ``/irb6/cartesian`` velocity: the task Jacobian of the joint angles times the joint velocities;
 * ``/irb6/command`` cartesian_raw and motor_raw: the command after safety plus what safety took
   off (logged in units of the last digit, so the sum is the old field exactly);
@@ -86,9 +87,14 @@ def add_derived(channels: dict[str, Columns], config_json: str | None) -> None:
         motors["position"] = rebuild_motor_position(
             motors["counts"], motors["position_residual"], per_rad
         )
-    if JOINTS not in channels:
+    logged = channels.get(JOINTS)
+    if logged is None:  # layout 2: the angles too
         joint_columns = LazyColumns({"log_time_ns": motors["log_time_ns"]})
         joint_columns.defer(lambda: _joints(robot, motors))
+        channels[JOINTS] = joint_columns
+    elif "velocity" not in logged:
+        joint_columns = LazyColumns(logged)
+        joint_columns.defer(lambda: _joint_velocity(robot, logged, motors))
         channels[JOINTS] = joint_columns
     cartesian = channels.get(CARTESIAN)
     if cartesian is not None and "velocity" not in cartesian:
@@ -168,17 +174,39 @@ def _joints(robot: Any, motors: Columns) -> Columns:
     return {"position": q, "velocity": qdot}
 
 
+def _joint_velocity(robot: Any, joints: Columns, motors: Columns) -> Columns:
+    """Joint velocities at the logged joint angles, from the motor velocities of the same cycle."""
+    from irb6_hil.robot.motors import MotorMap
+
+    take = _rows_at(motors["log_time_ns"], joints["log_time_ns"])
+    velocity = motors["velocity"] if take is None else motors["velocity"][take]
+    with np.errstate(invalid="ignore"):
+        qdot = MotorMap(robot).motor_to_joint_velocity(joints["position"], velocity)
+    return {"velocity": qdot}
+
+
+def _rows_at(
+    stamps: npt.NDArray[np.int64], wanted: npt.NDArray[np.int64]
+) -> npt.NDArray[np.intp] | None:
+    """Rows of ``stamps`` at (or after) the times ``wanted``; None where they are the same."""
+    if stamps.shape == wanted.shape and np.array_equal(stamps, wanted):
+        return None
+    take = np.searchsorted(stamps, wanted)
+    result: npt.NDArray[np.intp] = np.minimum(take, max(stamps.size - 1, 0))
+    return result
+
+
 def _tool_velocity(
     robot: Any, joints: Columns, log_time_ns: npt.NDArray[np.int64]
 ) -> npt.NDArray[np.float64]:
     from irb6_hil.robot.kinematics import Kinematics
 
-    take = np.searchsorted(joints["log_time_ns"], log_time_ns)
-    take = np.minimum(take, max(joints["log_time_ns"].size - 1, 0))
-    jac = Kinematics(robot).jacobian(joints["position"][take])
-    velocity: npt.NDArray[np.float64] = np.einsum(
-        "nij,nj->ni", jac[:, :3], joints["velocity"][take]
-    )
+    take = _rows_at(joints["log_time_ns"], log_time_ns)
+    position, qdot = joints["position"], joints["velocity"]
+    if take is not None:
+        position, qdot = position[take], qdot[take]
+    jac = Kinematics(robot).jacobian(position)
+    velocity: npt.NDArray[np.float64] = np.einsum("nij,nj->ni", jac[:, :3], qdot)
     return velocity
 
 

@@ -21,14 +21,20 @@ that must print the same numbers from its own series as ``analyze`` prints from 
 simulator's metrics) rounds them first with ``record.codec.quantize``.
 
 Layout 2 keeps out of the file what is an exact function of logged fields; the loader derives it
-(``record.derived``): motor angles (encoder counts through the drivers' conversion), the joint
-channel (motor map), the tool velocity (Jacobian), the commands before safety (logged as what
+(``record.derived``): motor angles (encoder counts through the drivers' conversion), joint
+velocities (motor map), the tool velocity (Jacobian), the commands before safety (logged as what
 safety took off, in units of the last digit: zero unless a clamp or a stop acts) and the deadline
-(the log time). Replay inputs are logged as the integers they come from (sensor counts, encoder
-counts, wake-up times in ns) and, per float, the XOR of its bits with the drivers' conversion of
-those integers (``record.replay_inputs``): zero for the project's drivers, the exact bits for any
-other. The command sent to the drives is checked bit for bit through ``digest``, a CRC-32 of its
-float64 bytes.
+(the log time). Layout 2 derived the joint angles too; layout 3 logs them again on
+``/irb6/joints`` (a Foxglove user looking at a joint-limit trip has no motor map), to 1 urad: one
+encoder count is 13-26 urad at a joint, and 1 urad at the arm's reach of about 1 m is the tool
+position's 1 um. The loader reads them from the file when
+the channel is there and derives them from the counts for layout-2 logs.
+
+Replay inputs are logged as the integers they come from (sensor counts, encoder counts, wake-up
+times in ns) and, per float, the XOR of its bits with the drivers' conversion of those integers
+(``record.replay_inputs``): zero for the project's drivers, the exact bits for any other. The
+command sent to the drives is checked bit for bit through ``digest``, a CRC-32 of its float64
+bytes.
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ NAMESPACE = "/irb6"
 # Per-cycle channels, one message each per cycle, written in this order.
 SENSOR = f"{NAMESPACE}/sensor"
 MOTORS = f"{NAMESPACE}/motors"
+JOINTS = f"{NAMESPACE}/joints"  # layout 1: angles and velocities; 2: derived; 3: angles
 CARTESIAN = f"{NAMESPACE}/cartesian"
 CONTROLLER = f"{NAMESPACE}/controller"
 SETPOINT = f"{NAMESPACE}/setpoint"
@@ -48,8 +55,6 @@ COMMAND = f"{NAMESPACE}/command"
 TIMING = f"{NAMESPACE}/timing"
 SUPERVISOR = f"{NAMESPACE}/supervisor"
 
-# Derived by the loader from the motor channel (logged as a channel up to layout 1).
-JOINTS = f"{NAMESPACE}/joints"
 INPUT = f"{NAMESPACE}/input"  # layout 1 only: the data path's inputs as float64 bits
 SENSOR_CONVERSION = "sensor_conversion"  # event name: the force sensor's (scale, offset) as JSON
 
@@ -63,7 +68,7 @@ META_CONFIG = "config"  # the resolved configuration as JSON under key "json"
 CHANNEL_LAYOUT_KEY = "irb6.layout"  # channel metadata: the fixed-width layout of its messages
 CHANNEL_SLOT_KEY = "irb6.cycle_slot"  # channel metadata: position within a cycle's messages
 CHANNEL_CLAMPS_KEY = "irb6.clamp_bits"  # command channel metadata: bit i -> clamp name
-LAYOUT_VERSION = "2"
+LAYOUT_VERSION = "3"
 
 MESSAGE_ENCODING = "json"
 SCHEMA_ENCODING = "jsonschema"
@@ -152,6 +157,9 @@ CHANNELS: tuple[ChannelSpec, ...] = (
         _i("flags", "motor_flags", 3, 1, "bool", "feedback fresh, drives enabled, fault",
            ("fresh", "enabled", "fault")),
     )),
+    ChannelSpec(JOINTS, "irb6.Joints", "Joint angles (the motor map of the encoder angles)", (
+        _f("position", "joint_position", "joints", 9, 6, RAD, "joint angle"),
+    )),
     ChannelSpec(CARTESIAN, "irb6.Cartesian", "Tool state in the base frame (forward kinematics)", (
         _f("position", "tool_position", 3, 9, 6, M, "tool position", XYZ),
     )),
@@ -206,8 +214,8 @@ CHANNELS: tuple[ChannelSpec, ...] = (
 # fmt: on
 
 CYCLE_TOPICS: tuple[str, ...] = tuple(channel.topic for channel in CHANNELS)
-# What a loaded run has per cycle: the file's channels and the derived joint channel.
-ANALYSIS_TOPICS: tuple[str, ...] = (SENSOR, MOTORS, JOINTS, *CYCLE_TOPICS[2:])
+# What a loaded run has per cycle (a layout-2 log's joint channel is derived).
+ANALYSIS_TOPICS: tuple[str, ...] = CYCLE_TOPICS
 
 # foxglove.Log levels (the schema's enum)
 LOG_UNKNOWN, LOG_DEBUG, LOG_INFO, LOG_WARNING, LOG_ERROR, LOG_FATAL = 0, 1, 2, 3, 4, 5

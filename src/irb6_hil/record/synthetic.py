@@ -93,6 +93,21 @@ class SyntheticRun:
         self._float_slices, self._int_slices = self.layout.array_slices()
         self._n_float = max(s.stop for s in self._float_slices.values())
         self._n_int = max(s.stop for s in self._int_slices.values())
+        self._motor_map: Any = None
+
+    def _joints(self, motor_position: FloatArray) -> FloatArray:
+        """Joint angles of the motor angles: the IRb 6 motor map (another robot: motor / 100)."""
+        n = self.layout.n_joints
+        if n != 5 or self.layout.n_motors != 5:
+            scaled: FloatArray = motor_position[:, :n] / 100.0
+            return scaled
+        if self._motor_map is None:
+            from irb6_hil.robot.config import RobotConfig
+            from irb6_hil.robot.motors import MotorMap
+
+            self._motor_map = MotorMap(RobotConfig())
+        joints: FloatArray = self._motor_map.motors_to_joints(motor_position)
+        return joints
 
     def blocks(self, cycles: int, block: int = 6000) -> Iterator[SyntheticBlock]:
         """All cycles ``0 .. cycles-1`` in blocks; filters and integrals restart at each block."""
@@ -151,6 +166,7 @@ class SyntheticRun:
         values = {
             "sensor_wrench": wrench,
             "motor_velocity": np.diff(motor_pos_m, axis=0, prepend=motor_pos_m[:1]) / dt,
+            "joint_position": self._joints(motor_pos_m),
             "tool_position": tool, "ctl_e": e, "ctl_e_dot": e_dot,
             "ctl_em": em, "ctl_em_dot": em_dot, "ctl_q": q, "ctl_f": f, "ctl_kp": kp,
             "ctl_kd": kd, "ctl_xr": xr, "ctl_xc": xc, "setpoint_position": path,

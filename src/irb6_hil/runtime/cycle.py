@@ -446,6 +446,7 @@ class DataPathCycle:
         rec.motor_flags[0] = motors.fresh
         rec.motor_flags[1] = motors.enabled
         rec.motor_flags[2] = motors.fault
+        rec.joint_position[:] = self._joints
         rec.tool_position[:] = self._tool
         # Replay inputs: the XOR of the floats the data path consumed with what the logged
         # integers give (zero for our drivers); joint and tool velocities the loader derives.
