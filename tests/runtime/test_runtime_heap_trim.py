@@ -6,7 +6,9 @@ import ctypes
 import ctypes.util
 
 import pytest
+from runtime_helpers import make_daemon, runtime_config
 
+from irb6_hil.runtime.fake_cycle import FakeCycle
 from irb6_hil.runtime.realtime import HeapTrimmer
 
 
@@ -57,3 +59,13 @@ def test_the_default_is_glibcs_malloc_trim() -> None:
     clock.now = 101.0
     assert trimmer.maybe_trim()
     assert trimmer.trims == 1
+
+
+def test_the_daemons_waiting_main_thread_trims_and_status_counts_it() -> None:
+    """A 1.2 s run with heap_trim_interval_s 0.5: the main thread, woken by its 1 s join timeout,
+    trims once and status reports it; with 0 it never does."""
+    for interval_s, expected in ((0.5, 1), (0.0, 0)):
+        config = runtime_config(realtime={"mlockall": False, "heap_trim_interval_s": interval_s})
+        daemon = make_daemon(FakeCycle(), config, duration_s=1.2, control_socket=False)
+        assert daemon.run().exit_code == 0
+        assert daemon.status()["runtime"]["heap_trims"] == expected
