@@ -15,7 +15,10 @@ Controlled experiments, one daemon at a time (short runs; the slope is what coun
   persistent connection as the soak's ``ControlClient``;
 * ``--tasks`` reacts like the soak (IDLE -> ``start``, FAULT -> ``reset``), ``--faults`` adds the
   soak's seeded random fault schedule; without ``--tasks`` the daemon idles;
-* ``--set record.enabled=false`` (any ``--set`` goes to the daemon), ``--env MALLOC_ARENA_MAX=1``;
+* ``--set KEY=VALUE`` goes to the daemon (``record.flush_interval_s=1``,
+  ``runtime.realtime.heap_trim_interval_s=0``; note that ``record.enabled=false`` does nothing:
+  the daemon records whatever it says), ``--env`` to its environment (``MALLOC_ARENA_MAX=1``,
+  ``MALLOC_MMAP_THRESHOLD_=16384``);
 * ``--inspect`` runs the daemon through a small in-process wrapper that appends, every sample,
   ``sys.getallocatedblocks()`` (live Python objects' blocks), the GC generation counts and the
   number of objects in generation 2 (never collected while the loop runs: see
@@ -23,7 +26,8 @@ Controlled experiments, one daemon at a time (short runs; the slope is what coun
   ``malloc_trim(0)`` before each sample, ``--collect`` a full ``gc.collect()``. Both perturb the
   loop (the GIL); they are experiments, not the daemon's behaviour.
 
-Example: ``python -m benchmarks.memprobe --seconds 180 --tasks --poll-hz 10 --inspect``.
+Example: ``python -m benchmarks.memprobe --seconds 240 --warm-s 60 --tasks --faults --inspect``
+(what results_soak.md's Notes report). Noise on the shared machine is about 0.03 MB/min.
 """
 
 from __future__ import annotations
