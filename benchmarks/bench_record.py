@@ -60,10 +60,13 @@ headers (that reproduced the real file within 0.2 %): the layout-1 file was 275 
 
 Then zstd level 15 instead of 3 (the recorder's own chunk writer): about a quarter off the file
 (table above). Levers measured but not taken: level 19 (1 % more for four times the CPU); 1 s
-chunks instead of 0.5 s (-3 % at level 3; a SIGKILL would lose up to a second); merging the eight
-topics into six (-6 B/cycle at level 3) or one (-24 B/cycle): every message costs about 6 B of
-compressed MCAP header, but the topics are the issue's channels. Even one topic at level 19 with
-1 s chunks measured 89 B/cycle (38.6 MB/h) on this log.
+chunks instead of 0.5 s (-3 % at level 3; a SIGKILL would lose up to a second); merging layout
+2's eight topics into six (-6 B/cycle at level 3) or one (-24 B/cycle): every message costs about
+6 B of compressed MCAP header, but the topics are the issue's channels. Even one topic at level
+19 with 1 s chunks measured 89 B/cycle (38.6 MB/h) on this log (2026-12-13, layout 2).
+
+Layout 3 logs the joint angles again (/irb6/joints, positions only, 1 urad; the velocities stay
+derived): the /irb6/joints row of the channel table above plus about 6 B of record header.
 """
 
 
