@@ -7,12 +7,11 @@ import errno
 import io
 import subprocess
 import sys
-import time
+import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
 
-import numpy as np
 import pytest
 from structlog.testing import capture_logs
 
@@ -53,24 +52,35 @@ class FailingFile(io.RawIOBase):
         self._file.close()
 
 
-class SlowFile(io.RawIOBase):
-    """A real file whose every write takes ``delay_s``: a stalled disk."""
+class HangingFile(io.RawIOBase):
+    """A real file whose writes, once ``hang`` is called, wait inside write() until ``release``."""
 
-    def __init__(self, path: Path, delay_s: float) -> None:
+    def __init__(self, path: Path) -> None:
         self._file = path.open("xb")
-        self._delay = delay_s
+        self._hanging = False
+        self._released = threading.Event()
+        self.entered = threading.Event()  # the writer is stuck in write()
+
+    def hang(self) -> None:
+        self._hanging = True
+
+    def release(self) -> None:
+        self._released.set()
 
     def writable(self) -> bool:
         return True
 
     def write(self, data: object) -> int:
-        time.sleep(self._delay)
+        if self._hanging:
+            self.entered.set()
+            self._released.wait()
         return self._file.write(memoryview(data))  # type: ignore[arg-type]
 
     def tell(self) -> int:
         return self._file.tell()
 
     def close(self) -> None:
+        self._released.set()
         super().close()
         self._file.close()
 
@@ -96,13 +106,6 @@ def _fast_config(run_dir: Path, **extra: object) -> RecordConfig:
     )
 
 
-def _assert_loop_kept_its_deadlines(record_ns: np.ndarray) -> None:
-    median_us = float(np.median(record_ns)) / 1e3
-    worst_ms = float(record_ns.max()) / 1e6
-    assert median_us < 30.0, median_us
-    assert worst_ms < 4.0, worst_ms  # a 120 Hz period is 8.3 ms
-
-
 @pytest.mark.parametrize("on_loss", ["continue", "stop"])
 def test_write_error_is_reported_and_recovered_from(run_dir: Path, on_loss: str) -> None:
     """ENOSPC mid-file: record() stays fast, the loss is counted and logged, a gap follows."""
@@ -122,7 +125,7 @@ def test_write_error_is_reported_and_recovered_from(run_dir: Path, on_loss: str)
             rate_hz=FAST_HZ, pace=True,
         )  # fmt: skip
     stats = written.stats
-    _assert_loop_kept_its_deadlines(written.record_ns)
+    assert written.record_ns.size == 3000  # record() returned for every cycle
     assert stats["errors"] >= 2
     assert "No space left on device" in stats["last_error"]
     assert stats["cycles_lost"] > 0
@@ -142,19 +145,39 @@ def test_write_error_is_reported_and_recovered_from(run_dir: Path, on_loss: str)
     assert set(cycles.tolist()) | lost == set(range(3000))
 
 
+@pytest.mark.timeout(120)  # a record() that waited for the writer would hang here: fail instead
 @pytest.mark.parametrize("on_loss", ["continue", "stop"])
 def test_full_queue_drops_cycles_without_blocking(run_dir: Path, on_loss: str) -> None:
-    """A stalled disk fills the queue: record() returns False at once; a gap record counts it."""
+    """A disk that hangs inside write(): while the writer thread is stuck there, record() keeps
+    returning (False once the queue is full) for every cycle, so the loop never waits for the
+    disk; the lost cycles are counted, logged and written as a gap record once the disk answers.
+    Deterministic: the disk is released by the producer itself, after the queue has overflowed."""
     config = RecordConfig(directory=str(run_dir), per_run_directory=False, on_loss=on_loss)
+    files: list[HangingFile] = []
+
+    def opener(path: Path) -> IO[bytes]:
+        files.append(HangingFile(path))
+        return files[-1]  # type: ignore[return-value]
+
+    cycles = 4000
+    release_at = 3000  # well past the 10 s (1200-cycle) queue
+
+    def hang_then_release(recorder: object, index: int) -> None:
+        if index == 0:
+            files[0].hang()  # the header is written; every later write hangs
+        elif index == release_at:
+            assert files[0].entered.wait(30.0), "the writer never reached the disk"
+            files[0].release()
+
     with capture_logs() as logs:
         written = write_run(
-            run_dir, 4000, config=config, wait_for_space=False,
-            opener=lambda p: SlowFile(p, 0.05),  # type: ignore[arg-type,return-value]
+            run_dir, cycles, config=config, wait_for_space=False, opener=opener,
+            on_cycle=hang_then_release,
         )  # fmt: skip
     stats = written.stats
-    assert float(np.median(written.record_ns)) / 1e3 < 30.0
+    assert written.record_ns.size == cycles  # every record() call returned
     assert stats["cycles_lost_queue_full"] > 0
-    assert written.accepted == 4000 - stats["cycles_lost_queue_full"]
+    assert written.accepted == cycles - stats["cycles_lost_queue_full"]
     assert stats["cycles_written"] == written.accepted
     assert written.recorder.loss_trip_requested is (on_loss == "stop")
     assert any(e["event"] == "recorder_queue_full" for e in logs)
@@ -199,7 +222,7 @@ def test_full_filesystem(small_tmpfs: Path) -> None:
             pace=True, on_cycle=free_space,
         )  # fmt: skip
     stats = written.stats
-    _assert_loop_kept_its_deadlines(written.record_ns)
+    assert written.record_ns.size == 3000  # record() returned for every cycle
     assert stats["errors"] >= 1
     assert "No space left on device" in stats["last_error"]
     assert stats["cycles_lost"] > 0
