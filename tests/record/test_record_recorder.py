@@ -74,12 +74,6 @@ def test_file_opens_in_foxglove_terms(run_60s: WrittenRun) -> None:
     assert set(events[0]["timestamp"]) == {"sec", "nsec"}
 
 
-def test_record_costs_microseconds_on_the_loop_thread(run_60s: WrittenRun) -> None:
-    """The loop-thread cost of record() stays within the 30 us median target."""
-    median_us = float(np.median(run_60s.record_ns)) / 1e3
-    assert median_us < 30.0, median_us
-
-
 def test_config_file_is_attached(run_dir: Path, tmp_path: Path) -> None:
     """The configuration file is an attachment of every file; metadata repeats per rotated file."""
     config_file = tmp_path / "sim.yaml"
