@@ -53,6 +53,10 @@ def test_recover_over_the_control_socket_after_a_surface_step(tmp_path: Path) ->
         "--set", f"runtime.socket_path={sock}", "--set", "runtime.realtime.mlockall=false",
         "--set", f"record.directory={tmp_path / 'logs'}", "--fault", "4.5:surface_step=0.005",
         "--log-format", "json",
+        # A stall of this shared host must not trip deadline_miss in the middle of the sequence
+        # (seen once under load); the deadline trips have their own tests in the fault matrix.
+        "--set", "safety.deadline_miss_trip_count=120",
+        "--set", "safety.deadline_skipped_trip_slots=1200",
     ]  # fmt: skip
     env = {k: v for k, v in os.environ.items() if k != "NOTIFY_SOCKET"}
     proc = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
