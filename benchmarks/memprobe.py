@@ -16,8 +16,8 @@ Controlled experiments, one daemon at a time (short runs; the slope is what coun
 * ``--tasks`` reacts like the soak (IDLE -> ``start``, FAULT -> ``reset``), ``--faults`` adds the
   soak's seeded random fault schedule; without ``--tasks`` the daemon idles;
 * ``--set KEY=VALUE`` goes to the daemon (``record.flush_interval_s=1``,
-  ``runtime.realtime.heap_trim_interval_s=0``; note that ``record.enabled=false`` does nothing:
-  the daemon records whatever it says), ``--env`` to its environment (``MALLOC_ARENA_MAX=1``,
+  ``runtime.realtime.heap_trim_interval_s=0``, ``record.enabled=false`` for no recorder at
+  all), ``--env`` to its environment (``MALLOC_ARENA_MAX=1``,
   ``MALLOC_MMAP_THRESHOLD_=16384``);
 * ``--inspect`` runs the daemon through a small in-process wrapper that appends, every sample,
   ``sys.getallocatedblocks()`` (live Python objects' blocks), the GC generation counts and the

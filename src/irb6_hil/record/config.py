@@ -16,7 +16,7 @@ class RecordConfig(Section):
     start time (UTC, ``YYYYmmdd-HHMMSS``) unless ``per_run_directory`` is false.
     """
 
-    enabled: bool = True
+    enabled: bool = Field(default=True, description="false: no MCAP log at all (warned at start)")
     directory: str = Field(default="logs", min_length=1, description="base directory of the logs")
     per_run_directory: bool = True
     file_prefix: str = Field(default="run", min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")

@@ -146,17 +146,10 @@ class DataPathCycle:
         """Open drivers and recorder; read once so the controller starts where the robot is."""
         self.drivers = self._drivers_factory(self.config)
         try:
-            layout = RecordLayout(n_motors=5, n_joints=5, clamp_names=reasons.CLAMP_NAMES)
-            self.recorder = Recorder(
-                self.config.record,
-                layout,
-                rate_hz=self.config.runtime.rate_hz,
-                resolved_config_json=self.config.model_dump_json(),
-                config_file=self.config_path,
-                run_metadata={"software_version": __version__},
-            )
-            self.recorder.open()
-            self._rec = self.recorder.new_record()
+            if self.config.record.enabled:
+                self._open_recorder()
+            else:  # nothing is logged: say so where the operator looks first
+                self._log.warning("record.disabled", detail="record.enabled is false: no MCAP log")
             if len(self._faults):
                 self._injector = FaultInjector(self.drivers, self._faults)
                 for spec in self._injector.unsupported:
@@ -168,6 +161,19 @@ class DataPathCycle:
             self.close()
             raise
         self._log.info("cycle.opened", tool_position_m=self._tool.round(5).tolist())
+
+    def _open_recorder(self) -> None:
+        layout = RecordLayout(n_motors=5, n_joints=5, clamp_names=reasons.CLAMP_NAMES)
+        self.recorder = Recorder(
+            self.config.record,
+            layout,
+            rate_hz=self.config.runtime.rate_hz,
+            resolved_config_json=self.config.model_dump_json(),
+            config_file=self.config_path,
+            run_metadata={"software_version": __version__},
+        )
+        self.recorder.open()
+        self._rec = self.recorder.new_record()
 
     def close(self) -> None:
         """Close the drivers (quick stop and disable on the way out) and finish the log."""
