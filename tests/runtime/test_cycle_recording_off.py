@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import pytest
 from structlog.testing import capture_logs
 
 from irb6_hil.config import load_config
@@ -39,3 +40,20 @@ def test_disabled_recorder_writes_nothing_and_warns(config_dir: Path, tmp_path: 
     OfflineStepper(enabled, config.runtime.rate_hz).step()
     enabled.close()
     assert list(logs_dir.rglob("*.mcap"))
+
+
+def test_kernels_without_numba_are_warned_at_open(
+    config_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Where numba is unavailable (e.g. systemd's MemoryDenyWriteExecute=yes) the data path
+    still runs, and open() warns with the reason, once."""
+    import irb6_hil.runtime.cycle as cycle_module
+
+    monkeypatch.setattr(cycle_module, "JIT_AVAILABLE", False)
+    monkeypatch.setattr(cycle_module, "UNAVAILABLE_REASON", "OSError: no executable memory")
+    cycle = DataPathCycle(load_config(config_dir / "sim.yaml", ["record.enabled=false"]))
+    with capture_logs() as logs:
+        cycle.open()
+    cycle.close()
+    warned = [e for e in logs if e["event"] == "jit.unavailable"]
+    assert [e["reason"] for e in warned] == ["OSError: no executable memory"]

@@ -34,6 +34,7 @@ from irb6_hil.drivers.base import DriveState, SensorStatus
 from irb6_hil.drivers.faults import FaultInjector
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import ControlInputError, DriverError, Irb6Error, SafetyTrip
+from irb6_hil.jit import JIT_AVAILABLE, UNAVAILABLE_REASON
 from irb6_hil.record import CycleRecord, Recorder, RecordLayout
 from irb6_hil.record.replay_inputs import InputResiduals
 from irb6_hil.robot.position_loop import PositionLoop
@@ -150,6 +151,10 @@ class DataPathCycle:
                 self._open_recorder()
             else:  # nothing is logged: say so where the operator looks first
                 self._log.warning("record.disabled", detail="record.enabled is false: no MCAP log")
+            if not JIT_AVAILABLE:  # same results, but the operator should know why it is slower
+                self._log.warning(
+                    "jit.unavailable", reason=UNAVAILABLE_REASON, detail="kernels run as Python"
+                )
             if len(self._faults):
                 self._injector = FaultInjector(self.drivers, self._faults)
                 for spec in self._injector.unsupported:
