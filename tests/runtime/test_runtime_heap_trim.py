@@ -69,19 +69,3 @@ def test_the_daemons_waiting_main_thread_trims_and_status_counts_it() -> None:
         daemon = make_daemon(FakeCycle(), config, duration_s=1.2, control_socket=False)
         assert daemon.run().exit_code == 0
         assert daemon.status()["runtime"]["heap_trims"] == expected
-
-
-def test_mmap_threshold_asks_glibc_for_its_own_mappings_above_the_size() -> None:
-    """set_mmap_threshold calls mallopt(M_MMAP_THRESHOLD = -3, n) once; 0 leaves glibc's default
-    alone (no call); the real glibc accepts it where it is the C library."""
-    from irb6_hil.runtime.realtime import M_MMAP_THRESHOLD, set_mmap_threshold
-
-    calls: list[tuple[int, int]] = []
-    assert set_mmap_threshold(16384, mallopt=lambda p, v: calls.append((p, v)) or 1)
-    assert not set_mmap_threshold(0, mallopt=lambda p, v: calls.append((p, v)) or 1)
-    assert calls == [(M_MMAP_THRESHOLD, 16384)] and M_MMAP_THRESHOLD == -3
-    assert not set_mmap_threshold(16384, mallopt=lambda p, v: 0)  # refused: reported as False
-    libc = ctypes.util.find_library("c")
-    if libc is None or not hasattr(ctypes.CDLL(libc), "mallopt"):
-        pytest.skip("this C library has no mallopt (not glibc)")
-    assert set_mmap_threshold(128 * 1024)  # glibc's own default: harmless for the test process

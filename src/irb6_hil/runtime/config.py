@@ -44,14 +44,6 @@ class RealtimeConfig(Section):
         description="return the C heap's free pages to the OS this often (glibc malloc_trim, "
         "on the daemon's main thread; without it the recorder's malloc arena creeps up); 0 = never",
     )
-    malloc_mmap_threshold_bytes: int = Field(
-        default=16384,
-        ge=0,
-        le=1 << 25,
-        description="mallocs this large get their own mapping, returned when freed (glibc "
-        "mallopt M_MMAP_THRESHOLD), so the recorder's chunk buffers cannot fragment an arena, "
-        "also under mlockall; 0 = glibc's default",
-    )
     gil_switch_interval_s: float = Field(
         default=0.0005,
         gt=0.0,

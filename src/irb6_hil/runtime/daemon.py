@@ -35,7 +35,6 @@ from irb6_hil.runtime.realtime import (
     RealtimeReport,
     SlackCollector,
     apply_realtime,
-    set_mmap_threshold,
     set_thread_name,
     undo_process_wide,
 )
@@ -97,7 +96,6 @@ class Daemon:
         self._result = DaemonResult()
         self._started_ns = 0
         self._trimmer = HeapTrimmer(config.realtime.heap_trim_interval_s)
-        set_mmap_threshold(config.realtime.malloc_mmap_threshold_bytes)  # before any thread
         self._overrun_log = ThrottledEvent(
             _log, "loop.overrun", config.overrun.log_interval_s, clock=self._clock.now_ns
         )

@@ -230,31 +230,6 @@ class HeapTrimmer:
         return True
 
 
-M_MMAP_THRESHOLD = -3  # glibc's mallopt parameter number (malloc.h)
-
-
-def set_mmap_threshold(nbytes: int, mallopt: Callable[[int, int], int] | None = None) -> bool:
-    """Serve every malloc of ``nbytes`` or more from its own mapping, unmapped when freed.
-
-    Why: the recorder builds and compresses each MCAP chunk (16-128 kB, twice a second) in buffers
-    that, inside a malloc arena, leave the arena's resident size ratcheting up (fragmentation,
-    measured with ``benchmarks/memprobe.py``). :class:`HeapTrimmer` hands those pages back, but
-    not under mlockall (the systemd unit's case: locked pages cannot be released), whereas an
-    unmapped block is gone either way. glibc's default threshold is 128 kB and grows on its own;
-    setting it also stops that. Process-wide; call before the threads start. False where the C
-    library has no mallopt (not glibc) or refuses.
-    """
-    if nbytes <= 0:
-        return False
-    if mallopt is None:
-        try:
-            mallopt = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").mallopt
-        except (OSError, AttributeError):
-            _log.info("realtime.mmap_threshold_unavailable")
-            return False
-    return bool(mallopt(M_MMAP_THRESHOLD, nbytes))
-
-
 def restore_gc() -> None:
     """Undo :func:`freeze_gc` (tests and the end of a run)."""
     gc.unfreeze()
