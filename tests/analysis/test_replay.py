@@ -6,23 +6,18 @@ import json
 from pathlib import Path
 
 import pytest
+from tests.offline import open_offline_cycle
 
 from irb6_hil.analysis.replay import replay
 from irb6_hil.cli import main
-from irb6_hil.config import load_config
 from irb6_hil.errors import ConfigError
-from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
-from irb6_hil.sim.faults import parse_fault_spec
 
 
 def _record_run(config_dir: Path, directory: Path, faults: tuple[str, ...] = ()) -> Path:
     """A paper flat run through the data path, with a stop and a restart in the middle."""
-    config = load_config(config_dir / "paper-flat.yaml", [f"record.directory={directory}"])
-    config = config.model_copy(update={"faults": tuple(parse_fault_spec(f) for f in faults)})
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
-    cycle.open()
+    cycle, stepper = open_offline_cycle(
+        config_dir / "paper-flat.yaml", [f"record.directory={directory}"], faults
+    )
     try:
         stepper.step()
         cycle.command("start", {})

@@ -6,11 +6,9 @@ from pathlib import Path
 
 import numpy as np
 from mcap.reader import make_reader
+from tests.offline import open_offline_cycle
 
-from irb6_hil.config import load_config
 from irb6_hil.record.signals import CYCLE_TOPICS
-from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
 
 
 def test_sixty_seconds_log_exactly_7200_cycles(config_dir: Path, tmp_path: Path) -> None:
@@ -19,13 +17,9 @@ def test_sixty_seconds_log_exactly_7200_cycles(config_dir: Path, tmp_path: Path)
     chunk CRCs validated."""
     # Stepped offline, cycles come about ten times faster than real time; a queue for the whole
     # minute keeps the writer thread from having to keep up with that (at 120 Hz it does).
-    config = load_config(
-        config_dir / "paper-flat.yaml",
-        [f"record.directory={tmp_path}", "record.queue_cycles=7300"],
+    cycle, stepper = open_offline_cycle(
+        config_dir / "paper-flat.yaml", [f"record.directory={tmp_path}", "record.queue_cycles=7300"]
     )
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
-    cycle.open()
     try:
         stepper.step()
         cycle.command("start", {})

@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from tests.offline import CAN_VIRTUAL_BUS
 from tests.paper_checks import assert_paper_flat_run
 
 from irb6_hil.config import load_config
@@ -15,15 +16,7 @@ from irb6_hil.runtime.offline import run_task
 BACKENDS = {
     "sim-daq": ["drivers.force_sensor=sim-daq", "drivers.actuator=sim-daq"],
     "jr3-mock + sim-daq": ["drivers.force_sensor=jr3-mock", "drivers.actuator=sim-daq"],
-    "can (virtual bus, in-process peer)": [
-        "drivers.force_sensor=can",
-        "drivers.actuator=can",
-        "drivers.can.interface=virtual",
-        "drivers.can.in_process_peer=true",
-        "drivers.can.clock=sync",
-        # offline stepping gives the in-process peer thread no slack: wait for its TPDOs longer
-        "drivers.can.feedback_timeout_s=0.05",
-    ],
+    "can (virtual bus, in-process peer)": list(CAN_VIRTUAL_BUS),
 }
 
 

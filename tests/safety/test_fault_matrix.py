@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from tests.offline import CAN_VIRTUAL_BUS, open_offline_cycle
 
 from irb6_hil.config import load_config
 from irb6_hil.config.schema import Irb6Config
@@ -27,15 +28,7 @@ from irb6_hil.sim.faults import parse_fault_spec
 
 FAULT_AT_S = 3.2  # in the settle phase (contact at about 1.0 s, sliding from about 3.5 s)
 SLIDING_AT_S = 4.5
-CAN = [
-    "drivers.force_sensor=can",
-    "drivers.actuator=can",
-    "drivers.can.interface=virtual",
-    "drivers.can.in_process_peer=true",
-    "drivers.can.clock=sync",
-    # offline stepping gives the in-process peer thread no slack: wait for its TPDOs longer
-    "drivers.can.feedback_timeout_s=0.05",
-]
+CAN = CAN_VIRTUAL_BUS
 JR3 = ["drivers.force_sensor=jr3-mock"]
 
 
@@ -228,12 +221,11 @@ def test_contact_lost_does_not_chase_the_surface(config_dir: Path, tmp_path: Pat
 def test_latched_fault_refuses_start_until_reset(config_dir: Path, tmp_path: Path) -> None:
     """After a trip, start is refused; reset is refused while the cause persists (the force
     channel still stuck), and accepted once it is gone; then start works again."""
-    config = load_config(config_dir / "paper-flat.yaml", [f"record.directory={tmp_path}"])
-    fault = parse_fault_spec(f"{FAULT_AT_S}+1.5:freeze_force:z")
-    config = config.model_copy(update={"faults": (fault,)})
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
-    cycle.open()
+    cycle, stepper = open_offline_cycle(
+        config_dir / "paper-flat.yaml",
+        [f"record.directory={tmp_path}"],
+        [f"{FAULT_AT_S}+1.5:freeze_force:z"],
+    )
     try:
         stepper.step()
         cycle.command("start", {})

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from safety_helpers import make_supervisor, nominal_context, safety_config, set_command
+from tests.offline import CAN_VIRTUAL_BUS, open_offline_cycle
 
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.config import load_config
@@ -166,13 +167,9 @@ def test_an_operator_stop_ends_a_recovery_in_fault() -> None:
 def _cycle(config_dir: Path, tmp_path: Path, *specs: str, sets: tuple[str, ...] = ()) -> tuple[
     DataPathCycle, OfflineStepper
 ]:  # fmt: skip
-    from irb6_hil.sim.faults import parse_fault_spec
-
-    config = load_config(config_dir / "sim.yaml", [*sets, f"record.directory={tmp_path}"])
-    config = config.model_copy(update={"faults": tuple(parse_fault_spec(s) for s in specs)})
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
-    cycle.open()
+    cycle, stepper = open_offline_cycle(
+        config_dir / "sim.yaml", [*sets, f"record.directory={tmp_path}"], specs
+    )
     stepper.step()
     return cycle, stepper
 
@@ -281,14 +278,7 @@ def test_recovery_that_runs_out_of_distance_trips(config_dir: Path, tmp_path: Pa
         cycle.close()
 
 
-CAN = (
-    "drivers.force_sensor=can",
-    "drivers.actuator=can",
-    "drivers.can.interface=virtual",
-    "drivers.can.in_process_peer=true",
-    "drivers.can.clock=sync",
-    "drivers.can.feedback_timeout_s=0.05",
-)
+CAN = CAN_VIRTUAL_BUS
 
 
 @pytest.mark.parametrize(
