@@ -60,6 +60,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from benchmarks.bench_runtime import steal_seconds
 from irb6_hil.analysis.loader import RunLog, load_log
 from irb6_hil.config import load_config
 from irb6_hil.errors import ControlSocketError
@@ -238,15 +239,6 @@ def vm_rss_kb(pid: int) -> int | None:
     except (OSError, ValueError):
         return None
     return None
-
-
-def steal_seconds() -> float:
-    """Hypervisor steal time of all vCPUs so far (/proc/stat), NaN where not available."""
-    try:
-        fields = Path("/proc/stat").read_text().splitlines()[0].split()
-        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return float("nan")
 
 
 def _spawn(
