@@ -9,7 +9,9 @@ from pathlib import Path
 from typing import Any
 
 from irb6_hil.config.loader import validate
+from irb6_hil.errors import ControlSocketError
 from irb6_hil.runtime.config import RuntimeConfig
+from irb6_hil.runtime.control_client import ControlClient
 from irb6_hil.runtime.daemon import Daemon, DaemonOptions, DaemonResult
 from irb6_hil.runtime.sd_notify import SdNotifier
 
@@ -93,3 +95,19 @@ class DaemonThread:
 def make_daemon(cycle: Any, config: RuntimeConfig, **options: Any) -> Daemon:
     """A Daemon with the given options and a recording notifier."""
     return Daemon(cycle, config, DaemonOptions(**options), notifier=RecordingNotifier())
+
+
+def daemon_status(client: ControlClient) -> dict[str, Any]:
+    """The daemon's ``status`` reply over an open client, asserted ok."""
+    reply = client.request("status")
+    assert reply["ok"], reply
+    return reply
+
+
+def daemon_ready(sock: str) -> bool:
+    """True once the daemon at ``sock`` answers and reports its loop ready."""
+    try:
+        with ControlClient(sock, timeout_s=1.0) as client:
+            return bool(daemon_status(client)["runtime"]["ready"])
+    except ControlSocketError:
+        return False

@@ -17,10 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from runtime_helpers import wait_for
+from runtime_helpers import daemon_ready, daemon_status, wait_for
 
 from irb6_hil.commands.control import last_trip
-from irb6_hil.errors import ControlSocketError
 from irb6_hil.runtime.control_client import ControlClient
 
 REPO = Path(__file__).resolve().parents[2]
@@ -51,25 +50,11 @@ def _spawn(tmp_path: Path) -> tuple[subprocess.Popen[str], str]:
     return proc, sock
 
 
-def _status(client: ControlClient) -> dict[str, Any]:
-    reply = client.request("status")
-    assert reply["ok"], reply
-    return reply
-
-
 def _moving(client: ControlClient) -> bool:
     """True once something is commanded; a trip instead fails at once with its reason."""
-    status = _status(client)
+    status = daemon_status(client)
     assert status["state"] != "FAULT", f"tripped instead of moving: {last_trip(status)}"
     return bool(status["max_abs_command"] > 0.0)
-
-
-def _ready(sock: str) -> bool:
-    try:
-        with ControlClient(sock, timeout_s=1.0) as client:
-            return bool(_status(client)["runtime"]["ready"])
-    except ControlSocketError:
-        return False
 
 
 def _finish(proc: subprocess.Popen[str]) -> tuple[int, list[dict[str, Any]], str]:
@@ -89,7 +74,7 @@ def _watch_ramp(client: ControlClient) -> list[tuple[int, float, str]]:
     samples = []
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline:
-        status = _status(client)
+        status = daemon_status(client)
         samples.append((status["runtime"]["cycles"], status["max_abs_command"], status["state"]))
         if status["max_abs_command"] <= 1e-9 and status["state"] != "RUNNING":
             break
@@ -112,22 +97,22 @@ def test_daemon_on_the_simulator_idle_start_status_stop_sigterm(tmp_path: Path) 
     runs, stops with the command ramped to zero within 0.5 s, exits 0 on SIGTERM."""
     proc, sock = _spawn(tmp_path)
     try:
-        assert wait_for(lambda: _ready(sock) or proc.poll() is not None, 60.0)
+        assert wait_for(lambda: daemon_ready(sock) or proc.poll() is not None, 60.0)
         assert proc.poll() is None, proc.communicate()[1][-3000:]
         with ControlClient(sock) as client:
-            idle = _status(client)
+            idle = daemon_status(client)
             assert idle["state"] == "IDLE" and idle["max_abs_command"] == 0.0
             rate_hz = idle["runtime"]["rate_hz"]
             assert client.request("start")["ok"]
             assert wait_for(lambda: _moving(client), 20.0)
-            running = _status(client)
+            running = daemon_status(client)
             assert running["state"] == "RUNNING" and running.get("phase")
             assert running["runtime"]["cycles"] > idle["runtime"]["cycles"]
             assert {"p50_us", "p99_us"} <= set(running["runtime"]["latency"])
             time.sleep(0.5)
             assert client.request("stop")["ok"]
             _assert_controlled_ramp(_watch_ramp(client), rate_hz)
-            assert wait_for(lambda: _status(client)["state"] == "IDLE", 5.0)
+            assert wait_for(lambda: daemon_status(client)["state"] == "IDLE", 5.0)
         code, events, stderr = _finish(proc)
     finally:
         if proc.poll() is None:
@@ -142,7 +127,7 @@ def test_sigterm_while_running_is_a_controlled_stop(tmp_path: Path) -> None:
     """SIGTERM in the middle of the task: controlled stop, drivers closed, exit 0, final IDLE."""
     proc, sock = _spawn(tmp_path)
     try:
-        assert wait_for(lambda: _ready(sock) or proc.poll() is not None, 60.0)
+        assert wait_for(lambda: daemon_ready(sock) or proc.poll() is not None, 60.0)
         with ControlClient(sock) as client:
             assert client.request("start")["ok"]
             assert wait_for(lambda: _moving(client), 20.0)

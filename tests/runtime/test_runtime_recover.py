@@ -11,27 +11,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from runtime_helpers import wait_for
+from runtime_helpers import daemon_ready, daemon_status, wait_for
 
-from irb6_hil.errors import ControlSocketError
 from irb6_hil.runtime.control_client import ControlClient
 
 REPO = Path(__file__).resolve().parents[2]
 SIM_CONFIG = REPO / "config" / "sim.yaml"
-
-
-def _status(client: ControlClient) -> dict[str, Any]:
-    reply = client.request("status")
-    assert reply["ok"], reply
-    return reply
-
-
-def _ready(sock: str) -> bool:
-    try:
-        with ControlClient(sock, timeout_s=1.0) as client:
-            return bool(_status(client)["runtime"]["ready"])
-    except ControlSocketError:
-        return False
 
 
 def _cli(*args: str) -> tuple[int, dict[str, Any]]:
@@ -62,19 +47,19 @@ def test_recover_over_the_control_socket_after_a_surface_step(tmp_path: Path) ->
     proc = subprocess.Popen(command, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)  # fmt: skip
     try:
-        assert wait_for(lambda: _ready(sock) or proc.poll() is not None, 60.0)
+        assert wait_for(lambda: daemon_ready(sock) or proc.poll() is not None, 60.0)
         assert proc.poll() is None
         with ControlClient(sock) as client:
             assert client.request("start")["ok"]
-            assert wait_for(lambda: _status(client)["state"] == "FAULT", 20.0)
-            assert _status(client)["safety"]["last_trip"]["reason"] == "force_ceiling"
+            assert wait_for(lambda: daemon_status(client)["state"] == "FAULT", 20.0)
+            assert daemon_status(client)["safety"]["last_trip"]["reason"] == "force_ceiling"
             refused = client.request("reset")
             assert not refused["ok"] and "force_ceiling persists" in refused["error"]
             code, reply = _cli("recover", "--socket", sock)
             assert code == 0 and reply["ok"], reply
             assert reply["state"] == "RECOVERING" and reply["direction"] == "+z"
-            assert wait_for(lambda: _status(client)["state"] == "FAULT", 10.0)
-            recoveries = _status(client)["safety"]["recoveries"]
+            assert wait_for(lambda: daemon_status(client)["state"] == "FAULT", 10.0)
+            recoveries = daemon_status(client)["safety"]["recoveries"]
             assert recoveries["relieved"] == 1, recoveries
             code, reply = _cli("recover", "--socket", sock)
             assert code == 1 and "below the ceiling again" in reply["error"]
