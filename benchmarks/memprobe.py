@@ -56,6 +56,7 @@ from irb6_hil.runtime.control_client import ControlClient, send_request
 _INSPECT = r"""
 import ctypes, gc, json, sys, threading, time
 out, every, trim, collect = sys.argv[1], float(sys.argv[2]), sys.argv[3] == "1", sys.argv[4] == "1"
+trace_frames, trace_warm_s = int(sys.argv[5]), float(sys.argv[6])
 libc = ctypes.CDLL("libc.so.6")
 def sample():
     with open(out, "a") as f:
@@ -84,8 +85,17 @@ def run_and_tell(self):
     thread_run(self)
 threading.Thread.run = run_and_tell
 threading.Thread(target=sample, name="memprobe", daemon=True).start()
+if trace_frames:
+    import atexit, tracemalloc
+    tracemalloc.start(trace_frames)
+    def snap(name):
+        tracemalloc.take_snapshot().dump(out + "." + name)
+    def warm_snapshot():
+        time.sleep(trace_warm_s); snap("warm")
+    threading.Thread(target=warm_snapshot, name="memprobe-trace", daemon=True).start()
+    atexit.register(snap, "end")
 from irb6_hil.cli import main
-sys.exit(main(sys.argv[5:]))
+sys.exit(main(sys.argv[7:]))
 """
 
 
@@ -106,6 +116,7 @@ class ProbeOptions:
     inspect: bool = False
     trim: bool = False
     collect: bool = False
+    trace_frames: int = 0  # > 0: tracemalloc with this many frames, snapshots at warm and end
 
 
 @dataclass
@@ -131,6 +142,7 @@ class Probe:
     errors: int = 0
     starts: int = 0
     resets: int = 0
+    trace_diff: list[str] = field(default_factory=list)  # tracemalloc growth warm -> end
 
 
 def read_status_kb(pid: int) -> dict[str, int]:
@@ -189,7 +201,8 @@ def _command(work: Path, options: ProbeOptions) -> list[str]:
         for spec in soak_schedule(soak).specs():
             command += ["--fault", spec]
     if options.inspect:
-        flags = [str(int(options.trim)), str(int(options.collect))]
+        flags = [str(int(options.trim)), str(int(options.collect)),
+                 str(options.trace_frames), str(options.warm_s)]  # fmt: skip
         wrapper = [str(work / "inspect.jsonl"), str(options.sample_s), *flags]
         return [sys.executable, "-c", _INSPECT, *wrapper, *command]
     return [sys.executable, "-m", "irb6_hil.cli", *command]
@@ -291,12 +304,29 @@ def run_probe(options: ProbeOptions) -> tuple[Probe, int | None]:
                     probe.arenas.setdefault(row["arena"], []).append(row["thread"])
                 else:
                     probe.inspect_rows.append(row)
+        probe.trace_diff = trace_growth(work / "inspect.jsonl.warm", work / "inspect.jsonl.end")
         err = (work / "daemon.err").read_text(errors="replace")
         if code != 0:
             print(err[-2000:], file=sys.stderr)
         stopped = [x for x in err.splitlines() if '"daemon.stopped"' in x]
         probe.stopped = json.loads(stopped[-1]) if stopped else {}
     return probe, code
+
+
+def trace_growth(warm: Path, end: Path, n: int = 12) -> list[str]:
+    """The tracebacks whose traced memory grew most between the two tracemalloc snapshots."""
+    if not (warm.exists() and end.exists()):
+        return []
+    import tracemalloc
+
+    diff = tracemalloc.Snapshot.load(str(end)).compare_to(
+        tracemalloc.Snapshot.load(str(warm)), "traceback"
+    )
+    lines = []
+    for stat in diff[:n]:
+        lines.append(f"  {stat.size_diff / 1024:+9.1f} kB {stat.count_diff:+7d} blocks")
+        lines += [f"      {frame}" for frame in stat.traceback.format()[-12:]]
+    return lines
 
 
 def _series_slopes(probe: Probe, warm_s: float) -> dict[str, float]:
@@ -354,6 +384,8 @@ def report(options: ProbeOptions, probe: Probe, code: int | None) -> str:
         lines.append(f"thread arenas: {probe.arenas}")
     if probe.inspect_rows:
         lines.append(f"inspect first / last: {probe.inspect_rows[0]} / {probe.inspect_rows[-1]}")
+    if probe.trace_diff:
+        lines += ["tracemalloc growth, warm -> end (largest first):", *probe.trace_diff]
     lines.append("VmRSS samples (s: MB): " + ", ".join(
         f"{s.t_s:.0f}: {s.status_kb['VmRSS'] / 1024:.2f}" for s in probe.samples))  # fmt: skip
     return "\n".join(lines)
@@ -376,12 +408,15 @@ def parse_args(argv: Sequence[str] | None) -> ProbeOptions:
     p.add_argument("--inspect", action="store_true", help="in-process Python heap/GC samples")
     p.add_argument("--trim", action="store_true", help="--inspect: malloc_trim(0) each sample")
     p.add_argument("--collect", action="store_true", help="--inspect: gc.collect() each sample")
+    p.add_argument("--tracemalloc", type=int, default=0, metavar="FRAMES",
+                   help="--inspect: tracemalloc, snapshots at --warm-s and at exit")  # fmt: skip
     a = p.parse_args(argv)
     return ProbeOptions(
         seconds=a.seconds, sample_s=a.sample_s, warm_s=a.warm_s, poll_hz=a.poll_hz,
         reconnect=a.reconnect, tasks=a.tasks, faults=a.faults, seed=a.seed,
         overrides=tuple(a.set), env=tuple(a.env),
-        inspect=a.inspect or a.trim or a.collect, trim=a.trim, collect=a.collect,
+        inspect=a.inspect or a.trim or a.collect or a.tracemalloc > 0, trim=a.trim,
+        collect=a.collect, trace_frames=a.tracemalloc,
     )  # fmt: skip
 
 

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import io
 
+import numpy as np
 import pytest
+import zstandard
 from mcap.reader import make_reader
 
-from irb6_hil.record.mcap_writer import ChunkedWriter
+from irb6_hil.record.mcap_writer import ChunkedWriter, chunk_compressor
 
 
 def _file(level: int, cycles: int = 600) -> bytes:
     stream = io.BytesIO()
-    writer = ChunkedWriter(stream, level)
+    writer = ChunkedWriter(stream, chunk_compressor(level))
     writer.start("test")
     schema = writer.register_schema("s", "jsonschema", b'{"type":"object"}')
     a = writer.register_channel("/a", "json", schema, {"k": "v"})
@@ -52,3 +54,24 @@ def test_the_zstd_level_is_the_one_asked_for(level: int) -> None:
     size = len(_file(level))
     assert len(list(make_reader(io.BytesIO(_file(level))).iter_messages())) == 1200
     assert (size < len(_file(3))) == (level == 15)
+
+
+def test_the_compressor_workspace_keeps_one_size_whatever_the_chunk_length() -> None:
+    """The chunk compressor's workspace is allocated at its final size before the first chunk, so
+    that no chunk longer than those before it makes zstd re-make it (the soak's memory steps).
+    zstd's own level-based choice grows it with the longest input."""
+    rng = np.random.default_rng(7)
+    chunks = [
+        rng.integers(32, 58, n, dtype=np.uint8).tobytes()
+        for n in (44_000, 118_000, 119_000, 131_000, 300_000)
+    ]
+    fixed = chunk_compressor(15)
+    before = fixed.memory_size()
+    by_level = zstandard.ZstdCompressor(level=15)
+    level_sizes = []
+    for chunk in chunks:
+        fixed.compress(chunk)
+        by_level.compress(chunk)
+        assert fixed.memory_size() == before
+        level_sizes.append(by_level.memory_size())
+    assert level_sizes == sorted(level_sizes) and level_sizes[-1] > level_sizes[0]

@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+import zstandard
+
 from irb6_hil.record.codec import ChannelEncoder, json_schema
 from irb6_hil.record.cycle_record import RecordLayout
 from irb6_hil.record.mcap_writer import ChunkedWriter
@@ -68,7 +70,7 @@ class LogFile:
         encoders: Sequence[ChannelEncoder],
         layout: RecordLayout,
         create_time_ns: int,
-        zstd_level: int = 3,
+        compressor: zstandard.ZstdCompressor,
     ) -> None:
         self.path = path
         self.index = index
@@ -83,7 +85,7 @@ class LogFile:
         except (OSError, AttributeError):  # an in-memory or wrapped stream: nothing to fsync
             self._fileno = None
         try:
-            self._writer = ChunkedWriter(self._stream, zstd_level)
+            self._writer = ChunkedWriter(self._stream, compressor)
             self._writer.start(header.library)
             self.channel_ids = self._register(encoders, layout)
             metadata = dict(header.run_metadata, file_index=str(index))

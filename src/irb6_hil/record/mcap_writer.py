@@ -44,12 +44,33 @@ _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence,
 _CHUNK_INDEX = struct.Struct("<6Q")  # start, end time; offset, length; compressed, uncompressed
 
 
+# zstd picks its tables from each input's length, and re-makes its workspace (about 3 MB at level
+# 15) whenever a chunk needs a little more than any chunk before. In the soak every such step
+# freed the old workspace inside the writer thread's malloc arena and put the new one above it,
+# which left about 2 MB more resident each time (benchmarks/results_soak.md, Notes). Parameters
+# fixed for a 128 kB input, what 0.5 s of cycles make, give the same bytes for those chunks
+# (smaller ones for 1 s chunks) and a workspace of one size, allocated once by a warm-up.
+CHUNK_PARAMS_INPUT_BYTES = 128 * 1024
+_WARM_UP_INPUT = bytes(range(256)) * (CHUNK_PARAMS_INPUT_BYTES // 256 + 64)
+
+
+def chunk_compressor(zstd_level: int) -> zstandard.ZstdCompressor:
+    """A zstd compressor for chunks whose workspace has its final size already: make one per
+    writer thread and keep it for every file."""
+    params = zstandard.ZstdCompressionParameters.from_level(
+        zstd_level, source_size=CHUNK_PARAMS_INPUT_BYTES
+    )
+    compressor = zstandard.ZstdCompressor(compression_params=params)
+    compressor.compress(_WARM_UP_INPUT)
+    return compressor
+
+
 class ChunkedWriter:
     """Writes one MCAP file to ``stream``; every method may raise OSError from the stream."""
 
-    def __init__(self, stream: IO[bytes], zstd_level: int) -> None:
+    def __init__(self, stream: IO[bytes], compressor: zstandard.ZstdCompressor) -> None:
         self._stream = stream
-        self._compressor = zstandard.ZstdCompressor(level=zstd_level)
+        self._compressor = compressor
         self._position = 0  # bytes written: record offsets, without relying on tell()
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []

@@ -24,6 +24,7 @@ from irb6_hil.record.codec import ChannelEncoder, dumps
 from irb6_hil.record.config import RecordConfig
 from irb6_hil.record.cycle_record import SCALAR_ATTRS, RecordLayout
 from irb6_hil.record.mcap_file import FileHeader, LogFile, Opener
+from irb6_hil.record.mcap_writer import chunk_compressor
 from irb6_hil.record.signals import CHANNELS, EVENTS, GAP
 
 CYCLE = SCALAR_ATTRS.index("cycle_index")
@@ -94,6 +95,7 @@ class BatchWriter:
         self._on_loss = on_loss
         float_slices, int_slices = layout.array_slices()
         self.encoders = [ChannelEncoder(c, layout, float_slices, int_slices) for c in CHANNELS]
+        self._compressor = chunk_compressor(config.zstd_level)  # one for every file of the run
         self._log = structlog.get_logger("irb6_hil.record").bind(run_dir=str(run_dir))
         self.file: LogFile | None = None
         self.files: list[Path] = []
@@ -129,7 +131,7 @@ class BatchWriter:
                 encoders=self.encoders,
                 layout=self._layout,
                 create_time_ns=time.time_ns(),
-                zstd_level=self._config.zstd_level,
+                compressor=self._compressor,
             )
         except OSError as err:
             self.file = None
