@@ -13,32 +13,37 @@ Every cycle runs the stages in the order DESIGN.md fixes, and only here are they
 
 Commands from the control socket (start, stop, reset, recover, tare) arrive between cycles on the
 loop thread through :meth:`command`; nothing here blocks during ``step``.
+
+The class is put together from parts that each have one job: the operator commands
+(``cycle_commands``), the status the daemon reads (``cycle_status``) and the flight-recorder side
+(``cycle_recording``); ``cycle_state`` declares the attributes they share, all set up here.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import structlog
-from pydantic import BaseModel
 
-from irb6_hil import __version__
 from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController, ControlSetpoint
 from irb6_hil.drivers.base import DriveState, SensorStatus
 from irb6_hil.drivers.faults import FaultInjector
 from irb6_hil.drivers.registry import Drivers, open_drivers
-from irb6_hil.errors import ControlInputError, DriverError, Irb6Error, SafetyTrip
+from irb6_hil.errors import ControlInputError, DriverError, SafetyTrip
 from irb6_hil.jit import JIT_AVAILABLE, UNAVAILABLE_REASON
-from irb6_hil.record import CycleRecord, Recorder, RecordLayout
+from irb6_hil.record import CycleRecord, Recorder
 from irb6_hil.record.replay_inputs import InputResiduals
 from irb6_hil.robot.position_loop import PositionLoop
 from irb6_hil.runtime.cycle_api import SlotInfo
+from irb6_hil.runtime.cycle_commands import OperatorCommands
+from irb6_hil.runtime.cycle_recording import CycleRecording
+from irb6_hil.runtime.cycle_status import CycleStatus
 from irb6_hil.runtime.task_metrics import TaskMetricsTrace
 from irb6_hil.safety import (
     MotionCommand,
@@ -48,17 +53,12 @@ from irb6_hil.safety import (
     build_pipeline,
     reasons,
 )
-from irb6_hil.safety.events import EVENT_STATE, EVENT_TRIP
 from irb6_hil.safety.recovery import RecoveryMotion
 from irb6_hil.sensing.estimator import WrenchEstimator
 from irb6_hil.sensing.health import EncoderJumpDetector, StuckChannelDetector
 from irb6_hil.sim.faults import FaultSchedule
 from irb6_hil.sim.runner import expected_duration_s
-from irb6_hil.task.config import TaskConfig
 from irb6_hil.task.runner import FORCE_PHASES, Phase, TaskRunner
-
-# The status fields that cost most are refreshed this often (12 cycles: 10 Hz at 120 Hz).
-DETAIL_EVERY_CYCLES = 12
 
 
 def _finite3(values: np.ndarray) -> bool:
@@ -66,7 +66,7 @@ def _finite3(values: np.ndarray) -> bool:
     return all(map(math.isfinite, values.tolist()))
 
 
-class DataPathCycle:
+class DataPathCycle(OperatorCommands, CycleStatus, CycleRecording):
     """read -> estimate -> control -> safety -> write -> record, one slot at a time."""
 
     def __init__(
@@ -166,19 +166,6 @@ class DataPathCycle:
             self.close()
             raise
         self._log.info("cycle.opened", tool_position_m=self._tool.round(5).tolist())
-
-    def _open_recorder(self) -> None:
-        layout = RecordLayout(n_motors=5, n_joints=5, clamp_names=reasons.CLAMP_NAMES)
-        self.recorder = Recorder(
-            self.config.record,
-            layout,
-            rate_hz=self.config.runtime.rate_hz,
-            resolved_config_json=self.config.model_dump_json(),
-            config_file=self.config_path,
-            run_metadata={"software_version": __version__},
-        )
-        self.recorder.open()
-        self._rec = self.recorder.new_record()
 
     def close(self) -> None:
         """Close the drivers (quick stop and disable on the way out) and finish the log."""
@@ -420,271 +407,3 @@ class DataPathCycle:
         metrics["task_phase"] = self.task.phase.value
         self._metrics = metrics
         self.supervisor.stop(message=f"task {self.task.phase.value}")
-
-    def _drain_events(self) -> None:
-        events = self.supervisor.drain_events()
-        if not events:
-            return
-        recorder = self.recorder
-        for event in events:
-            fields = event.fields()
-            self._log.warning(f"safety.{event.kind}", **fields)
-            if recorder is None:
-                continue
-            if event.kind == EVENT_TRIP:
-                recorder.log_trip(event.reason, event.category, event.message)
-            elif event.kind == EVENT_STATE:
-                recorder.log_state(event.previous_state, event.state)
-            else:
-                recorder.log(3, f"{event.kind}: {event.reason} {event.message}".strip())
-
-    def _record(self, slot: SlotInfo, sample: Any, motors: Any, started_ns: int) -> None:
-        recorder, rec = self.recorder, self._rec
-        if recorder is None or rec is None:
-            return
-        out = self.controller.out
-        command = self.ctx.command
-        rec.cycle_index = slot.index
-        rec.log_time_ns = slot.deadline_ns
-        rec.sensor_counts[:] = sample.raw
-        rec.sensor_wrench[:3] = self.estimator.force_n
-        rec.sensor_wrench[3:] = self.estimator.moment_n_m
-        rec.sensor_fresh = bool(sample.fresh)
-        rec.sensor_status = int(sample.status)
-        rec.motor_velocity[:] = motors.velocity_rad_s
-        np.rint(motors.position_rad * self._counts_per_rad, out=self._counts_f)
-        rec.motor_counts[:] = self._counts_f
-        rec.motor_flags[0] = motors.fresh
-        rec.motor_flags[1] = motors.enabled
-        rec.motor_flags[2] = motors.fault
-        rec.joint_position[:] = self._joints
-        rec.tool_position[:] = self._tool
-        # Replay inputs: the XOR of the floats the data path consumed with what the logged
-        # integers give (zero for our drivers); joint and tool velocities the loader derives.
-        sensor = self.drivers.force_sensor if self.drivers is not None else None
-        self._inputs.fill(
-            rec, recorder, sensor, sample.wrench, motors.position_rad, slot.period_s, slot.wake_ns
-        )
-        rec.ctl_e[:] = out.e
-        rec.ctl_e_dot[:] = out.e_dot
-        rec.ctl_em[:] = out.em
-        rec.ctl_em_dot[:] = out.em_dot
-        rec.ctl_q[:] = out.q
-        rec.ctl_f[:] = out.f
-        rec.ctl_kp[:] = out.kp
-        rec.ctl_kd[:] = out.kd
-        rec.ctl_xr[:] = out.xr
-        rec.ctl_xc[:] = out.xc
-        rec.ctl_engaged[:] = out.engaged
-        setpoint = self.task.setpoint
-        rec.setpoint_position[:] = setpoint.path_position
-        rec.setpoint_force[:] = setpoint.force_setpoint
-        rec.cmd_cartesian_raw[:] = self._cart_command
-        rec.cmd_cartesian[:] = command.cart_velocity
-        rec.cmd_motor_raw[:] = self._motor_command_raw
-        rec.cmd_motor[:] = command.motor_velocity
-        rec.safety_clamps = self.supervisor.record.clamp_mask
-        rec.deadline_ns = slot.deadline_ns
-        rec.wake_latency_ns = slot.wake_ns - slot.deadline_ns
-        rec.skipped_slots = slot.skipped
-        rec.overrun = slot.overrun
-        rec.supervisor_state = self.supervisor.state.value
-        rec.task_phase = self.task.phase.value if self._task_active else "idle"
-        rec.compute_ns = time.perf_counter_ns() - started_ns
-        recorder.record(rec)
-        if recorder.loss_trip_requested and self.supervisor.state is SupervisorState.RUNNING:
-            self.supervisor.trip(
-                SafetyTrip(
-                    reasons.RECORDER_LOSS,
-                    self.config.safety.categories.recorder_loss,
-                    "the flight recorder is losing cycles",
-                )
-            )
-
-    # -- commands between cycles -----------------------------------------------------------------
-
-    def command(self, name: str, args: Mapping[str, Any]) -> dict[str, Any]:
-        """start [task], stop, reset, recover, tare. A refusal raises an Irb6Error that says why."""
-        handler = {
-            "start": self._cmd_start,
-            "stop": self._cmd_stop,
-            "reset": self._cmd_reset,
-            "recover": self._cmd_recover,
-            "tare": self._cmd_tare,
-        }.get(name)
-        if handler is None:
-            raise Irb6Error(f"unknown command {name!r}: use start, stop, reset, recover or tare")
-        reply = handler(args)
-        if self.recorder is not None:
-            # Logged with its arguments so that replay applies it between the same two cycles.
-            plain = {
-                key: value.model_dump(mode="json") if isinstance(value, BaseModel) else value
-                for key, value in args.items()
-            }
-            self.recorder.log_command(name, plain)
-        return reply
-
-    def _cmd_start(self, args: Mapping[str, Any]) -> dict[str, Any]:
-        drivers = self.drivers
-        assert drivers is not None
-        # The socket thread has read and validated a task file already (task_config); a task
-        # given by path alone (a direct caller) is read here.
-        task_config = args.get("task_config")
-        if isinstance(task_config, TaskConfig):
-            self.task = TaskRunner(task_config)
-        elif isinstance(task_config, Mapping):  # a replayed command: the task as logged
-            from irb6_hil.config.loader import validate
-
-            self.task = TaskRunner(validate(TaskConfig, task_config, "replayed start"))
-        elif args.get("task"):
-            self._load_task(str(args["task"]))
-        self.supervisor.start()
-        try:
-            drivers.actuator.enable()
-        except DriverError as err:
-            self.supervisor.stop(category=0, message=f"drives would not enable: {err}")
-            raise Irb6Error(f"start refused: the drives would not enable: {err}") from err
-        self.controller.reset(self._tool)
-        self.task.start(0.0, self._tool)
-        self._task_time_s = 0.0
-        self._task_active = True
-        self._task_done = False
-        self._metrics = None
-        self.metrics_trace.clear()
-        self._driver_error = ""
-        return {"state": self.supervisor.state.value, "phase": self.task.phase.value}
-
-    def _load_task(self, path: str) -> None:
-        from irb6_hil.config.loader import read_yaml, validate
-
-        data = read_yaml(Path(path))
-        task = validate(TaskConfig, data.get("task", data), path)
-        self.task = TaskRunner(task)
-
-    def _cmd_stop(self, args: Mapping[str, Any]) -> dict[str, Any]:
-        self.supervisor.stop()
-        return {"state": self.supervisor.state.value}
-
-    def _cmd_reset(self, args: Mapping[str, Any]) -> dict[str, Any]:
-        ctx = self.ctx
-        self.supervisor.reset(lambda reason: self._persisting_cause(reason, ctx))
-        self._driver_error = ""
-        if self.recorder is not None:
-            self.recorder.clear_loss_trip()
-        return {"state": self.supervisor.state.value}
-
-    def _cmd_recover(self, args: Mapping[str, Any]) -> dict[str, Any]:
-        drivers = self.drivers
-        assert drivers is not None
-        ctx = self.ctx
-        self.supervisor.recover(lambda reason: self._persisting_cause(reason, ctx), ctx.force)
-        direction = self.recovery.begin(self._tool, ctx.force)
-        try:
-            drivers.actuator.enable()
-        except DriverError as err:
-            self.supervisor.stop(category=0, message=f"drives would not enable: {err}")
-            raise Irb6Error(f"recover refused: the drives would not enable: {err}") from err
-        self._driver_error = ""
-        return {
-            "state": self.supervisor.state.value,
-            "direction": direction,
-            "speed_m_per_s": self.recovery.speed_m_per_s,
-            "max_distance_m": self.recovery.distance_m,
-        }
-
-    def _persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
-        """Why the cause of ``reason`` persists, or None once it is gone (reset check)."""
-        if reason == reasons.DRIVER_FAULT:
-            # The drives latch their faults: ask for a fault reset, refused while a cause lasts.
-            assert self.drivers is not None
-            try:
-                self.drivers.actuator.reset_faults()
-            except DriverError as err:
-                return str(err)
-            return None
-        if (
-            reason in (reasons.SENSOR_FAULT, reasons.SENSOR_STALE)
-            and self._stuck.stuck_channel >= 0
-        ):
-            return f"force channel {self._stuck.stuck_channel} is still stuck"
-        return self.pipeline.persisting_cause(reason, ctx)
-
-    def _cmd_tare(self, args: Mapping[str, Any]) -> dict[str, Any]:
-        drivers = self.drivers
-        assert drivers is not None
-        if self.supervisor.state is not SupervisorState.IDLE:
-            raise Irb6Error(
-                f"tare refused while {self.supervisor.state.value}: tare only when idle and "
-                "free of contact"
-            )
-        drivers.force_sensor.tare()
-        return {"tared": True}
-
-    # -- what the daemon reads -------------------------------------------------------------------
-
-    @property
-    def state(self) -> str:
-        """IDLE, RUNNING, STOPPING, FAULT or RECOVERING."""
-        return self.supervisor.state.value
-
-    def request_stop(self) -> None:
-        """Controlled stop (SIGTERM, SIGINT, --duration)."""
-        self.supervisor.stop(message="daemon stopping")
-
-    def is_stopped(self) -> bool:
-        """No motion commanded any more."""
-        return self.supervisor.is_stopped()
-
-    def task_done(self) -> bool:
-        """The configured task has run to its end."""
-        return self._task_done
-
-    def snapshot(self) -> dict[str, Any]:
-        """Status fields as plain JSON values; a new dict every call (the daemon calls it every
-        cycle). The slower parts (safety counters, drivers, recorder) refresh every
-        ``DETAIL_EVERY_CYCLES`` cycles and on every state change."""
-        command = self.ctx.command
-        state = self.supervisor.state
-        if (
-            self._detail is None
-            or self._cycles - self._detail_cycle >= DETAIL_EVERY_CYCLES
-            or state is not self._detail_state
-        ):
-            self._detail = self._detail_snapshot()
-            self._detail_cycle = self._cycles
-            self._detail_state = state
-        snap: dict[str, Any] = {
-            "state": state.value,
-            "phase": self.task.phase.value if self._task_active else "idle",
-            "cycles": self._cycles,
-            "task_done": self._task_done,
-            "command": {
-                "cartesian_velocity_m_per_s": command.cart_velocity.tolist(),
-                "motor_velocity_rad_s": command.motor_velocity.tolist(),
-            },
-            "max_abs_command": float(np.max(np.abs(command.motor_velocity))),
-            "tool_position_m": self._tool.tolist(),
-            "force_n": self.estimator.force_n.tolist(),
-            **self._detail,
-        }
-        if self._metrics is not None:
-            snap["metrics"] = self._metrics
-        return snap
-
-    def _detail_snapshot(self) -> dict[str, Any]:
-        snap: dict[str, Any] = {
-            "safety": self.supervisor.snapshot(),
-        }
-        drivers = self.drivers
-        if drivers is not None:
-            status = drivers.actuator.status
-            snap["actuator"] = {
-                "state": status.state.value,
-                "faults": int(status.faults),
-                "reason": status.reason,
-                "ttl_expiries": status.ttl_expiries,
-            }
-            snap["force_sensor"] = {"status": int(drivers.force_sensor.status)}
-        if self.recorder is not None:
-            snap["recorder"] = self.recorder.stats()
-        return snap

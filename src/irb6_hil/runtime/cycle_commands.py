@@ -1,0 +1,142 @@
+"""Operator commands of the data path: start [task], stop, reset, recover, tare.
+
+They arrive from the control socket between cycles, on the loop thread (``DataPathCycle.command``
+runs them); a refusal raises an Irb6Error whose message says why. Each accepted or refused command
+is logged to the flight recorder with its arguments, so that replay applies it between the same
+two cycles.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel
+
+from irb6_hil.errors import DriverError, Irb6Error
+from irb6_hil.runtime.cycle_state import CycleState
+from irb6_hil.safety import SafetyContext, SupervisorState, reasons
+from irb6_hil.task.config import TaskConfig
+from irb6_hil.task.runner import TaskRunner
+
+
+class OperatorCommands(CycleState):
+    """The commands part of :class:`~irb6_hil.runtime.cycle.DataPathCycle`."""
+
+    def command(self, name: str, args: Mapping[str, Any]) -> dict[str, Any]:
+        """start [task], stop, reset, recover, tare. A refusal raises an Irb6Error that says why."""
+        handler = {
+            "start": self._cmd_start,
+            "stop": self._cmd_stop,
+            "reset": self._cmd_reset,
+            "recover": self._cmd_recover,
+            "tare": self._cmd_tare,
+        }.get(name)
+        if handler is None:
+            raise Irb6Error(f"unknown command {name!r}: use start, stop, reset, recover or tare")
+        reply = handler(args)
+        if self.recorder is not None:
+            # Logged with its arguments so that replay applies it between the same two cycles.
+            plain = {
+                key: value.model_dump(mode="json") if isinstance(value, BaseModel) else value
+                for key, value in args.items()
+            }
+            self.recorder.log_command(name, plain)
+        return reply
+
+    def _cmd_start(self, args: Mapping[str, Any]) -> dict[str, Any]:
+        drivers = self.drivers
+        assert drivers is not None
+        # The socket thread has read and validated a task file already (task_config); a task
+        # given by path alone (a direct caller) is read here.
+        task_config = args.get("task_config")
+        if isinstance(task_config, TaskConfig):
+            self.task = TaskRunner(task_config)
+        elif isinstance(task_config, Mapping):  # a replayed command: the task as logged
+            from irb6_hil.config.loader import validate
+
+            self.task = TaskRunner(validate(TaskConfig, task_config, "replayed start"))
+        elif args.get("task"):
+            self._load_task(str(args["task"]))
+        self.supervisor.start()
+        try:
+            drivers.actuator.enable()
+        except DriverError as err:
+            self.supervisor.stop(category=0, message=f"drives would not enable: {err}")
+            raise Irb6Error(f"start refused: the drives would not enable: {err}") from err
+        self.controller.reset(self._tool)
+        self.task.start(0.0, self._tool)
+        self._task_time_s = 0.0
+        self._task_active = True
+        self._task_done = False
+        self._metrics = None
+        self.metrics_trace.clear()
+        self._driver_error = ""
+        return {"state": self.supervisor.state.value, "phase": self.task.phase.value}
+
+    def _load_task(self, path: str) -> None:
+        from irb6_hil.config.loader import read_yaml, validate
+
+        data = read_yaml(Path(path))
+        task = validate(TaskConfig, data.get("task", data), path)
+        self.task = TaskRunner(task)
+
+    def _cmd_stop(self, args: Mapping[str, Any]) -> dict[str, Any]:
+        self.supervisor.stop()
+        return {"state": self.supervisor.state.value}
+
+    def _cmd_reset(self, args: Mapping[str, Any]) -> dict[str, Any]:
+        ctx = self.ctx
+        self.supervisor.reset(lambda reason: self._persisting_cause(reason, ctx))
+        self._driver_error = ""
+        if self.recorder is not None:
+            self.recorder.clear_loss_trip()
+        return {"state": self.supervisor.state.value}
+
+    def _cmd_recover(self, args: Mapping[str, Any]) -> dict[str, Any]:
+        drivers = self.drivers
+        assert drivers is not None
+        ctx = self.ctx
+        self.supervisor.recover(lambda reason: self._persisting_cause(reason, ctx), ctx.force)
+        direction = self.recovery.begin(self._tool, ctx.force)
+        try:
+            drivers.actuator.enable()
+        except DriverError as err:
+            self.supervisor.stop(category=0, message=f"drives would not enable: {err}")
+            raise Irb6Error(f"recover refused: the drives would not enable: {err}") from err
+        self._driver_error = ""
+        return {
+            "state": self.supervisor.state.value,
+            "direction": direction,
+            "speed_m_per_s": self.recovery.speed_m_per_s,
+            "max_distance_m": self.recovery.distance_m,
+        }
+
+    def _persisting_cause(self, reason: str, ctx: SafetyContext) -> str | None:
+        """Why the cause of ``reason`` persists, or None once it is gone (reset check)."""
+        if reason == reasons.DRIVER_FAULT:
+            # The drives latch their faults: ask for a fault reset, refused while a cause lasts.
+            assert self.drivers is not None
+            try:
+                self.drivers.actuator.reset_faults()
+            except DriverError as err:
+                return str(err)
+            return None
+        if (
+            reason in (reasons.SENSOR_FAULT, reasons.SENSOR_STALE)
+            and self._stuck.stuck_channel >= 0
+        ):
+            return f"force channel {self._stuck.stuck_channel} is still stuck"
+        return self.pipeline.persisting_cause(reason, ctx)
+
+    def _cmd_tare(self, args: Mapping[str, Any]) -> dict[str, Any]:
+        drivers = self.drivers
+        assert drivers is not None
+        if self.supervisor.state is not SupervisorState.IDLE:
+            raise Irb6Error(
+                f"tare refused while {self.supervisor.state.value}: tare only when idle and "
+                "free of contact"
+            )
+        drivers.force_sensor.tare()
+        return {"tared": True}
