@@ -3,21 +3,49 @@
 The trace goes through the real :class:`~irb6_hil.record.Recorder` with log times from the
 simulated clock, so ``irb6-hil analyze`` reads it like any daemon log and reports the same metrics
 ``sim`` printed (both compute them from the force as the log stores it).
+
+The flat simulation moves the tool, not an arm. The log's joint angles and encoder counts are
+those of the arm pose that holds the tool at the logged position pointing down, the orientation
+the daemon's position loop holds (closed-form inverse kinematics and the motor map), so that a
+simulated log shows in Foxglove like a daemon's; motor velocities stay 0.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
+import numpy.typing as npt
 
 from irb6_hil import __version__
 from irb6_hil.config.schema import Irb6Config
 from irb6_hil.record import Recorder, RecordLayout
+from irb6_hil.robot.config import RobotConfig
+from irb6_hil.robot.kinematics import Kinematics
+from irb6_hil.robot.motors import MotorMap
 from irb6_hil.safety import reasons
 from irb6_hil.sim.runner import SimTrace
 
 QUEUE_MARGIN = 16
+
+
+def arm_pose(
+    robot: RobotConfig, tool_position_m: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.int64]]:
+    """Joint angles (n, 5) and encoder counts (n, 5) that put the tool at each of the (n, 3)
+    positions pointing down; NaN angles and 0 counts where a position is out of reach."""
+    loop = robot.position_loop
+    orientation = np.broadcast_to(
+        (math.radians(loop.hand_pitch_deg), math.radians(loop.roll_deg)),
+        (tool_position_m.shape[0], 2),
+    )
+    joints = Kinematics(robot).inverse(np.hstack((tool_position_m, orientation)))
+    motors = MotorMap(robot)
+    motor_rad = motors.joints_to_motors(joints)
+    reachable = np.isfinite(motor_rad)
+    counts = np.rint(np.where(reachable, motor_rad, 0.0) / motors.rad_per_count)
+    return joints, counts.astype(np.int64)
 
 
 def write_trace_log(
@@ -39,6 +67,7 @@ def write_trace_log(
         run_metadata={"software_version": __version__, "source": "irb6-hil sim"},
     )
     period_ns = round(1e9 / config.runtime.rate_hz)
+    joints, counts = arm_pose(config.robot, trace.position_m)
     recorder.open()
     try:
         rec = recorder.new_record()
@@ -48,6 +77,8 @@ def write_trace_log(
             rec.sensor_wrench[:3] = trace.force_n[k]
             rec.sensor_fresh = True
             rec.tool_position[:] = trace.position_m[k]
+            rec.joint_position[:] = joints[k]
+            rec.motor_counts[:] = counts[k]
             rec.ctl_e[:] = trace.e_n[k]
             rec.ctl_em[:] = trace.em_n[k]
             rec.ctl_f[:] = trace.f_m[k]
