@@ -27,6 +27,7 @@ import structlog
 import zstandard
 from mcap.reader import NonSeekingReader
 
+from benchmarks.notes import hand_notes
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.config import load_config
 from irb6_hil.record import CYCLE_TOPICS, RecordConfig
@@ -90,7 +91,7 @@ def _write_hour(run_dir: Path, cycles: int) -> tuple[WrittenRun, float]:
     return written, time.perf_counter() - started
 
 
-def _daemon_log(run_dir: Path, seconds: float) -> Path:
+def daemon_path_log(run_dir: Path, seconds: float) -> Path:
     """A log written by the daemon's data path (config/sim.yaml, sim-daq, stepped offline): the
     paper task back to back (slide shortened to 30 mm so that the tool stays in the workspace)."""
     config = load_config(
@@ -195,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
         size = sum(p.stat().st_size for p in written.files)
         paced = write_run(paced_dir, int(10 * RATE_HZ), pace=True)
         load_wall, load_cpu, loaded = _load(hour_dir)
-        daemon_dir = _daemon_log(base / "daemon", DAEMON_S)
+        daemon_dir = daemon_path_log(base / "daemon", DAEMON_S)
         cpu_us: dict[int, float] = {}
         breakdown, levels, per_cycle = _size_breakdown(
             written.files[0], int(DAEMON_S * RATE_HZ), daemon_dir, cpu_us
@@ -279,7 +280,8 @@ Machine (`lscpu | head`):
 ```
 """
     )
-    RESULTS.write_text(text)
+    notes = hand_notes(RESULTS)  # kept below the generated part
+    RESULTS.write_text(text + ("\n" + notes if notes else ""))
     print(text)
     return 0
 

@@ -61,6 +61,7 @@ from typing import Any, Final
 import numpy as np
 
 from benchmarks.bench_runtime import steal_seconds
+from benchmarks.notes import hand_notes
 from irb6_hil.analysis.loader import RunLog, load_log
 from irb6_hil.config import load_config
 from irb6_hil.errors import ControlSocketError
@@ -98,7 +99,6 @@ POLL_S: Final = 0.1
 RSS_EVERY_S: Final = 5.0  # often enough to place a step in memory beside the events
 SURFACE_FLOOR_M: Final = 0.025  # the measured-workspace floor is 40 mm below the table
 SURFACE_CEILING_M: Final = 0.010  # the start is 20 mm above the table; keep half for the approach
-NOTES: Final = "## Notes"  # a hand-written section of the results file that reruns keep
 
 
 @dataclass(frozen=True)
@@ -544,10 +544,9 @@ def format_report(report: SoakReport) -> str:
 
 
 def write_results(report: SoakReport, path: Path) -> None:
-    """The results file: the report, how it was measured, the machine; a ``NOTES`` section
+    """The results file: the report, how it was measured, the machine; a ``## Notes`` section
     written by hand at the end of an existing file is kept."""
-    old = path.read_text() if path.exists() else ""
-    notes = old[old.index(NOTES) :] if NOTES in old else ""
+    notes = hand_notes(path)
     machine = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
     now = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     o = report.options
