@@ -1,9 +1,9 @@
 """Operator commands of the data path: start [task], stop, reset, recover, tare.
 
 They arrive from the control socket between cycles, on the loop thread (``DataPathCycle.command``
-runs them); a refusal raises an Irb6Error whose message says why. Each accepted or refused command
-is logged to the flight recorder with its arguments, so that replay applies it between the same
-two cycles.
+runs them); a refusal raises an Irb6Error whose message says why. Each accepted command is logged
+to the flight recorder with its arguments, so that replay applies it between the same two
+cycles.
 """
 
 from __future__ import annotations
