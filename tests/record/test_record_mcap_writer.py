@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import io
+import struct
+import tracemalloc
+import zlib
 
 import numpy as np
 import pytest
 import zstandard
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
 
-from irb6_hil.record.mcap_writer import ChunkedWriter, chunk_compressor
+from irb6_hil.record.mcap_writer import MAGIC, ChunkedWriter, chunk_compressor
 
 
 def _file(level: int, cycles: int = 600) -> bytes:
@@ -75,3 +80,57 @@ def test_the_compressor_workspace_keeps_one_size_whatever_the_chunk_length() -> 
         assert fixed.memory_size() == before
         level_sizes.append(by_level.memory_size())
     assert level_sizes == sorted(level_sizes) and level_sizes[-1] > level_sizes[0]
+
+
+def test_chunk_indexes_are_the_mcap_librarys_records_and_the_summary_crc_holds() -> None:
+    """The summary's Chunk Index records, packed without record objects in slices of 1024, are
+    byte for byte what the mcap library writes; a file of 2100 chunks (three slices) reads back
+    with every index, and the footer's summary CRC is the CRC of the summary as written."""
+    data = _file(15, cycles=2100 * 60)
+    reader = make_reader(io.BytesIO(data))
+    summary = reader.get_summary()
+    assert summary is not None
+    indexes = summary.chunk_indexes
+    assert len(indexes) == 2100
+    starts = [i.message_start_time for i in indexes]
+    assert starts == sorted(starts) and len(set(starts)) == 2100
+    expected = RecordBuilder()
+    for index in indexes:
+        index.write(expected)  # the records as the mcap library encodes them
+    packed = expected.end()  # type: ignore[no-untyped-call]
+    assert packed in data
+    footer = data[-len(MAGIC) - 29 : -len(MAGIC)]  # opcode, length, three u64 fields
+    opcode, _length, summary_start, summary_offset_start, crc = struct.unpack("<BQQQI", footer)
+    assert opcode == Opcode.FOOTER and summary_offset_start > summary_start
+    summary_and_head = data[summary_start : len(data) - len(MAGIC) - 4]
+    assert zlib.crc32(summary_and_head) == crc
+
+
+class _Discard(io.RawIOBase):
+    """A stream that takes every write and keeps nothing (the file's bytes are not measured)."""
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data: object) -> int:
+        return len(memoryview(data))  # type: ignore[arg-type]
+
+
+def test_finishing_an_hours_file_makes_no_large_transient() -> None:
+    """The summary of a file with an hour's 7200 chunk indexes is written in slices: the peak of
+    traced Python memory while finishing stays under 1 MB (one ChunkIndex object per chunk and a
+    summary buffer, as before, peaked at 2.8 MB; the soak's RSS rose at each file rotation)."""
+    writer = ChunkedWriter(_Discard(), chunk_compressor(3))
+    writer.start("test")
+    schema = writer.register_schema("s", "jsonschema", b'{"type":"object"}')
+    channel = writer.register_channel("/a", "json", schema, {})
+    for k in range(7200):
+        writer.add_message(channel, k, b'{"v":1}', k, k)
+        writer.flush()
+    tracemalloc.start()
+    try:
+        writer.finish()
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 1_000_000, peak

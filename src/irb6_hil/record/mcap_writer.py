@@ -15,6 +15,7 @@ from __future__ import annotations
 import struct
 import zlib
 from collections import defaultdict
+from collections.abc import Iterable, Iterator
 from typing import IO
 
 import zstandard
@@ -25,7 +26,6 @@ from mcap.records import (
     AttachmentIndex,
     Channel,
     Chunk,
-    ChunkIndex,
     DataEnd,
     Footer,
     Header,
@@ -42,6 +42,13 @@ _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence,
 # A file's chunk indexes wait for its summary, one per flush (7200 an hour): packed they take 48
 # bytes each instead of a ChunkIndex object's ~430 (benchmarks/memprobe.py, the soak's RSS).
 _CHUNK_INDEX = struct.Struct("<6Q")  # start, end time; offset, length; compressed, uncompressed
+# The summary's Chunk Index record as the spec lays it out, for chunks without message indexes:
+# opcode, record length (68), start and end time, chunk offset and length, message index offsets
+# (an empty map: its byte length 0), message index length (0), compression ("zstd" with its
+# length), compressed and uncompressed size. Packed from _CHUNK_INDEX without building objects.
+_CHUNK_INDEX_RECORD = struct.Struct("<BQ4QIQI4s2Q")
+_CHUNK_INDEX_RECORD_LENGTH = _CHUNK_INDEX_RECORD.size - 9  # the opcode and length not counted
+_CHUNK_INDEXES_PER_WRITE = 1024  # records packed and written at a time: about 79 kB
 
 
 # zstd picks its tables from each input's length, and re-makes its workspace (about 3 MB at level
@@ -200,65 +207,69 @@ class ChunkedWriter:
         self._stream.flush()
 
     def finish(self) -> None:
-        """The open chunk, the data end, the summary and the footer."""
+        """The open chunk, the data end, the summary and the footer.
+
+        The summary is written group by group and the chunk indexes a slice at a time, with the
+        summary CRC kept running. An hour's file has 7200 chunk indexes; building them all as
+        record objects plus one summary buffer peaked at 2.8 MB of Python memory on the writer
+        thread at every rotation (0.36 MB this way), and the soak's RSS rose by 0.75 MB at a
+        rotation.
+        """
         self.flush()
         self._record(DataEnd(data_section_crc=0))
         summary_start = self._position
-        builder = RecordBuilder()
-        offsets: list[SummaryOffset] = []
-        groups: list[tuple[int, list[McapRecord]]] = [
-            (Opcode.SCHEMA, list(self._schemas)),
-            (Opcode.CHANNEL, list(self._channels)),
-            (Opcode.STATISTICS, [self._statistics()]),
-            (Opcode.CHUNK_INDEX, self._chunk_index_records()),
-            (Opcode.ATTACHMENT_INDEX, list(self._attachment_indexes)),
-            (Opcode.METADATA_INDEX, list(self._metadata_indexes)),
+        crc = 0
+
+        def emit(data: bytes) -> None:
+            nonlocal crc
+            crc = zlib.crc32(data, crc)
+            self._write(data)
+
+        groups: list[tuple[int, Iterable[bytes]]] = [
+            (Opcode.SCHEMA, [_encoded(self._schemas)]),
+            (Opcode.CHANNEL, [_encoded(self._channels)]),
+            (Opcode.STATISTICS, [_encoded([self._statistics()])]),
+            (Opcode.CHUNK_INDEX, self._chunk_index_blocks()),
+            (Opcode.ATTACHMENT_INDEX, [_encoded(self._attachment_indexes)]),
+            (Opcode.METADATA_INDEX, [_encoded(self._metadata_indexes)]),
         ]
-        for opcode, records in groups:
-            start = builder.count
-            for record in records:
-                record.write(builder)
+        offsets: list[McapRecord] = []
+        for opcode, blocks in groups:
+            group_start = self._position
+            for block in blocks:
+                emit(block)
             offsets.append(
                 SummaryOffset(
                     group_opcode=opcode,
-                    group_start=summary_start + start,
-                    group_length=builder.count - start,
+                    group_start=group_start,
+                    group_length=self._position - group_start,
                 )
             )
-        summary_offset_start = summary_start + builder.count
-        for offset in offsets:
-            offset.write(builder)
-        summary: bytes = builder.end()  # type: ignore[no-untyped-call]
+        summary_offset_start = self._position
+        emit(_encoded(offsets))
         footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
-        crc = zlib.crc32(footer_head, zlib.crc32(summary))
-        self._write(summary)
         self._record(
             Footer(
                 summary_start=summary_start,
                 summary_offset_start=summary_offset_start,
-                summary_crc=crc,
+                summary_crc=zlib.crc32(footer_head, crc),
             )
         )
         self._write(MAGIC)
         self._stream.flush()
 
-    def _chunk_index_records(self) -> list[McapRecord]:
-        return [
-            ChunkIndex(
-                message_start_time=start,
-                message_end_time=end,
-                chunk_start_offset=offset,
-                chunk_length=length,
-                message_index_offsets={},
-                message_index_length=0,
-                compression="zstd",
-                compressed_size=compressed,
-                uncompressed_size=uncompressed,
+    def _chunk_index_blocks(self) -> Iterator[bytes]:
+        """The Chunk Index records, ``_CHUNK_INDEXES_PER_WRITE`` at a time."""
+        step = _CHUNK_INDEXES_PER_WRITE * _CHUNK_INDEX.size
+        head = (Opcode.CHUNK_INDEX, _CHUNK_INDEX_RECORD_LENGTH)
+        for at in range(0, len(self._chunk_indexes), step):
+            rows = _CHUNK_INDEX.iter_unpack(self._chunk_indexes[at : at + step])
+            yield b"".join(
+                _CHUNK_INDEX_RECORD.pack(
+                    *head, start, end, offset, length, 0, 0, 4, b"zstd", *sizes
+                )
+                for start, end, offset, length, *sizes in rows
             )
-            for start, end, offset, length, compressed, uncompressed in _CHUNK_INDEX.iter_unpack(
-                self._chunk_indexes
-            )
-        ]
 
     def _statistics(self) -> Statistics:
         return Statistics(
@@ -272,3 +283,12 @@ class ChunkedWriter:
             metadata_count=self._stats["metadata"],
             schema_count=len(self._schemas),
         )
+
+
+def _encoded(records: Iterable[McapRecord]) -> bytes:
+    """Records as the mcap library writes them."""
+    builder = RecordBuilder()
+    for record in records:
+        record.write(builder)
+    data: bytes = builder.end()  # type: ignore[no-untyped-call]
+    return data
