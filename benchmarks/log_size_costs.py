@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import logging
 import re
-import struct
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
@@ -31,10 +30,10 @@ from pathlib import Path
 import structlog
 from mcap.reader import make_reader
 
-from benchmarks.bench_record import daemon_path_log
+from benchmarks.bench_record import RATE_HZ, daemon_path_log
 from irb6_hil.record import CYCLE_TOPICS, RecordConfig
 from irb6_hil.record.codec import ChannelLayout, FieldLayout
-from irb6_hil.record.mcap_writer import chunk_compressor
+from irb6_hil.record.mcap_writer import chunk_compressor, message_header
 from irb6_hil.record.signals import (
     CHANNEL_LAYOUT_KEY,
     COMMAND,
@@ -44,11 +43,7 @@ from irb6_hil.record.signals import (
     SETPOINT,
 )
 
-RATE_HZ = 120.0
-CHUNK_CYCLES = 60  # record.flush_interval_s 0.5 at 120 Hz
-# An MCAP message record's header: opcode, record length, channel id, sequence, log and publish
-# time (the recorder writes the log time as the publish time).
-HEADER = struct.Struct("<BQHIQQ")
+CHUNK_CYCLES = round(RecordConfig().flush_interval_s * RATE_HZ)  # 60: the recorder's chunks
 CHUNK_RECORD_BYTES = 80  # a chunk's record, its index in the summary: about this, per chunk
 
 
@@ -96,8 +91,9 @@ def packed_bytes_per_cycle(
         for cycle in cycles[start : start + chunk]:
             for m in variant(cycle):
                 if headers:
-                    records += HEADER.pack(
-                        5, 22 + len(m.data), m.channel_id, m.cycle, m.log_time, m.log_time
+                    # the recorder writes the log time as the publish time
+                    records += message_header(
+                        m.channel_id, m.cycle, m.log_time, m.log_time, len(m.data)
                     )
                 records += m.data
         total += len(compressor.compress(bytes(records))) + CHUNK_RECORD_BYTES

@@ -39,6 +39,7 @@ from mcap.records import (
 
 MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish time
+_MESSAGE_FIELDS_BYTES = _MESSAGE.size - 9  # record length counts these, not opcode and length
 # A file's chunk indexes wait for its summary, one per flush (7200 an hour): packed they take 48
 # bytes each instead of a ChunkIndex object's ~430 (benchmarks/memprobe.py, the soak's RSS).
 _CHUNK_INDEX = struct.Struct("<6Q")  # start, end time; offset, length; compressed, uncompressed
@@ -59,6 +60,16 @@ _CHUNK_INDEXES_PER_WRITE = 1024  # records packed and written at a time: about 7
 # (smaller ones for 1 s chunks) and a workspace of one size, allocated once by a warm-up.
 CHUNK_PARAMS_INPUT_BYTES = 128 * 1024
 _WARM_UP_INPUT = bytes(range(256)) * (CHUNK_PARAMS_INPUT_BYTES // 256 + 64)
+
+
+def message_header(
+    channel_id: int, sequence: int, log_time: int, publish_time: int, data_bytes: int
+) -> bytes:
+    """The MCAP Message record's bytes before its data."""
+    return _MESSAGE.pack(
+        Opcode.MESSAGE, _MESSAGE_FIELDS_BYTES + data_bytes, channel_id, sequence, log_time,
+        publish_time,
+    )  # fmt: skip
 
 
 def chunk_compressor(zstd_level: int) -> zstandard.ZstdCompressor:
@@ -173,9 +184,7 @@ class ChunkedWriter:
             self._chunk_end = log_time
         self._chunk_start = min(self._chunk_start, log_time)
         self._chunk_end = max(self._chunk_end, log_time)
-        self._chunk += _MESSAGE.pack(
-            Opcode.MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time
-        )
+        self._chunk += message_header(channel_id, sequence, log_time, publish_time, len(data))
         self._chunk += data
         self._counts[channel_id] += 1
         self._stats["messages"] += 1
