@@ -8,9 +8,12 @@ from pathlib import Path
 import pytest
 from tests.offline import open_offline_cycle
 
-from irb6_hil.analysis.replay import replay
+from irb6_hil.analysis.loader import load_log
+from irb6_hil.analysis.replay import logged_commands, replay
 from irb6_hil.cli import main
-from irb6_hil.errors import ConfigError
+from irb6_hil.errors import ConfigError, DriverError, Irb6Error
+from irb6_hil.runtime.cycle import DataPathCycle
+from irb6_hil.runtime.offline import OfflineStepper
 
 
 def _record_run(config_dir: Path, directory: Path, faults: tuple[str, ...] = ()) -> Path:
@@ -27,12 +30,16 @@ def _record_run(config_dir: Path, directory: Path, faults: tuple[str, ...] = ())
         stepper.run_until(lambda: False, 20)
         if cycle.state == "IDLE":
             cycle.command("start", {})
-        stepper.run_until(lambda: cycle.task_done() and cycle.is_stopped(), 3000)
-        assert cycle.recorder is not None
-        run_dir = cycle.recorder.run_dir
+        return _run_to_the_end(cycle, stepper)
     finally:
         cycle.close()
-    return run_dir
+
+
+def _run_to_the_end(cycle: DataPathCycle, stepper: OfflineStepper) -> Path:
+    """Step until the task is done and the cycle stopped; the run's log directory."""
+    stepper.run_until(lambda: cycle.task_done() and cycle.is_stopped(), 3000)
+    assert cycle.recorder is not None
+    return cycle.recorder.run_dir
 
 
 def test_replay_with_logged_config_is_bit_exact(config_dir: Path, tmp_path: Path) -> None:
@@ -97,3 +104,40 @@ def test_analyze_reports_what_sim_printed(
         if key == "predicted_ramp_error_n":
             continue
         assert analyzed[key] == pytest.approx(value, abs=1e-6), key
+
+
+def test_replay_applies_a_refused_start_as_it_happened(
+    config_dir: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A start refused because the drives would not enable still stopped the supervisor
+    (category 0); the log says so, and replay refuses the same start at the same cycle, so the
+    run after it, a second start to the task's end, replays bit for bit."""
+    cycle, stepper = open_offline_cycle(
+        config_dir / "paper-flat.yaml", [f"record.directory={tmp_path / 'run'}"]
+    )
+    try:
+        stepper.step()
+        assert cycle.drivers is not None
+        actuator = cycle.drivers.actuator
+
+        def refuse_to_enable() -> None:
+            raise DriverError("drive 2 reports undervoltage")
+
+        monkeypatch.setattr(actuator, "_enable", refuse_to_enable)
+        with pytest.raises(Irb6Error, match="undervoltage"):
+            cycle.command("start", {})
+        monkeypatch.undo()
+        stepper.run_until(cycle.is_stopped, 200)
+        stepper.run_until(lambda: False, 20)
+        if cycle.state != "IDLE":
+            cycle.command("reset", {})
+            stepper.run_until(lambda: False, 5)
+        cycle.command("start", {})
+        run_dir = _run_to_the_end(cycle, stepper)
+    finally:
+        cycle.close()
+    refused = [c for c in logged_commands(load_log([run_dir])) if c.refused]
+    assert [(c.name, "undervoltage" in c.refused) for c in refused] == [("start", True)]
+    result = replay([run_dir], out_dir=tmp_path / "replay")
+    assert result.exact, result.first_mismatch
+    assert result.snapshot["task_done"]

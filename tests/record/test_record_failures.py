@@ -16,7 +16,7 @@ import pytest
 from structlog.testing import capture_logs
 
 from irb6_hil.analysis.loader import load_log
-from irb6_hil.record import RecordConfig
+from irb6_hil.record import RecordConfig, Recorder
 from irb6_hil.record.synthetic import write_run
 
 FAST_HZ = 1200.0  # paced fast so that a run with a retry lasts seconds, not minutes
@@ -185,6 +185,52 @@ def test_full_queue_drops_cycles_without_blocking(run_dir: Path, on_loss: str) -
     assert run.cycles == written.accepted
     assert sum(g.lost for g in run.gaps) == stats["cycles_lost_queue_full"]
     assert {g.reason for g in run.gaps} == {"queue_full"}
+
+
+def test_wait_for_room_holds_an_offline_producer_until_the_writer_drains(run_dir: Path) -> None:
+    """A producer faster than real time (replay, offline stepping) waits for room instead of
+    losing cycles: with the disk hung and the queue full, wait_for_room says no at once; after the
+    disk answers it says yes, and the log holds every cycle with no gap."""
+    config = RecordConfig(directory=str(run_dir), per_run_directory=False)
+    files: list[HangingFile] = []
+
+    def opener(path: Path) -> IO[bytes]:
+        files.append(HangingFile(path))
+        return files[-1]  # type: ignore[return-value]
+
+    recorder = Recorder(config, rate_hz=120.0, run_dir=run_dir, opener=opener)
+    recorder.open()
+    rec = recorder.new_record()
+    files[0].hang()
+    rec.cycle_index, rec.log_time_ns = 0, 1_000_000_000
+    assert recorder.record(rec)
+    assert files[0].entered.wait(30.0), "the writer never reached the disk"
+    # the writer has taken cycle 0 and hangs in write(): the next capacity cycles fill the queue
+    for k in range(1, recorder.queue_capacity + 1):
+        assert recorder.wait_for_room(timeout_s=0.0)
+        rec.cycle_index, rec.log_time_ns = k, 1_000_000_000 + k * 8_333_333
+        assert recorder.record(rec)
+    assert not recorder.wait_for_room(timeout_s=0.0)
+    files[0].release()
+    assert recorder.wait_for_room(timeout_s=30.0)
+    last = recorder.queue_capacity + 1
+    rec.cycle_index, rec.log_time_ns = last, 1_000_000_000 + last * 8_333_333
+    assert recorder.record(rec)
+    recorder.close()
+    assert recorder.stats()["cycles_lost"] == 0
+    run = load_log(run_dir)
+    assert run.cycles == last + 1
+    assert run.gaps == []
+
+
+def test_wait_for_room_returns_once_the_recorder_is_closed(run_dir: Path) -> None:
+    """A closed recorder takes no cycles: waiting for room ends at once with False."""
+    recorder = Recorder(RecordConfig(directory=str(run_dir), per_run_directory=False),
+                        rate_hz=120.0, run_dir=run_dir)  # fmt: skip
+    recorder.open()
+    assert recorder.wait_for_room(timeout_s=0.0)
+    recorder.close()
+    assert not recorder.wait_for_room(timeout_s=30.0)
 
 
 @pytest.fixture

@@ -39,7 +39,7 @@ from irb6_hil.drivers.base import (
     SensorStatus,
 )
 from irb6_hil.drivers.registry import DriverContext, Drivers
-from irb6_hil.errors import ConfigError, Irb6Error
+from irb6_hil.errors import ConfigError, DriverError, Irb6Error
 from irb6_hil.record.replay_inputs import conversions_at, rebuild_period, rebuild_wrench
 from irb6_hil.record.signals import (
     COMMAND,
@@ -192,6 +192,7 @@ class ReplayActuator(Actuator):
         self._inputs = inputs
         self.index = 0
         self.written: list[FloatArray] = []
+        self.refusal = ""  # while a logged refused command is replayed: why the drives refused
 
     def _open(self) -> None:
         pass
@@ -211,7 +212,14 @@ class ReplayActuator(Actuator):
         pass
 
     def _enable(self) -> None:
-        pass
+        self._refuse()
+
+    def _reset_faults(self) -> None:
+        self._refuse()
+
+    def _refuse(self) -> None:
+        if self.refusal:
+            raise DriverError(f"refused as logged: {self.refusal}")
 
     def _disable(self) -> None:
         pass
@@ -220,8 +228,18 @@ class ReplayActuator(Actuator):
         pass
 
 
-def logged_commands(run: RunLog) -> list[tuple[int, str, dict[str, Any]]]:
-    """Operator commands of the run as (log time ns, command, args), in order."""
+@dataclass(frozen=True)
+class LoggedCommand:
+    """One operator command of a run, as the recorder logged it."""
+
+    log_time_ns: int
+    name: str
+    args: dict[str, Any]
+    refused: str = ""  # the refusal's message; empty when the command was accepted
+
+
+def logged_commands(run: RunLog) -> list[LoggedCommand]:
+    """Operator commands of the run (accepted and refused), in order."""
     commands = []
     for event in run.events:
         if event.name != "command":
@@ -230,7 +248,14 @@ def logged_commands(run: RunLog) -> list[tuple[int, str, dict[str, Any]]]:
             data = json.loads(event.message)
         except ValueError:
             continue
-        commands.append((event.log_time_ns, str(data["command"]), dict(data.get("args", {}))))
+        commands.append(
+            LoggedCommand(
+                event.log_time_ns,
+                str(data["command"]),
+                dict(data.get("args", {})),
+                str(data.get("refused", "")),
+            )
+        )
     return commands
 
 
@@ -243,6 +268,10 @@ class ReplayResult:
     first_mismatch: int | None
     log_dir: Path
     snapshot: dict[str, Any]
+    # Cycles the original run's recorder lost (gap records). The controller's state after a gap
+    # depends on inputs the log does not hold, so commands after one need not match.
+    lost_input_cycles: int = 0
+    first_lost_cycle: int | None = None  # the loop's cycle index of the first lost cycle
 
     @property
     def exact(self) -> bool:
@@ -294,12 +323,15 @@ def replay(
         next_command = 0
         for k in range(n):
             deadline = int(inputs.deadline_ns[k])
-            while next_command < len(commands) and commands[next_command][0] < deadline:
-                _, name, args = commands[next_command]
+            while next_command < len(commands) and commands[next_command].log_time_ns < deadline:
+                logged = commands[next_command]
                 next_command += 1
-                # A refusal (the log has only accepted commands) is replayed as it happens.
+                # A refusal is replayed as it happened: the replay drives refuse what the real
+                # ones refused (enable, fault reset), and the cycle does what it did then.
+                actuator.refusal = logged.refused
                 with contextlib.suppress(Irb6Error):
-                    cycle.command(name, args)
+                    cycle.command(logged.name, logged.args)
+                actuator.refusal = ""
             sensor.index = actuator.index = k
             clock.now_ns = deadline
             slot = SlotInfo(
@@ -310,6 +342,8 @@ def replay(
                 skipped=int(inputs.skipped[k]),
                 overrun=bool(inputs.overrun[k]),
             )
+            if cycle.recorder is not None:  # the replay's own log is whole, however slow the disk
+                cycle.recorder.wait_for_room()
             cycle.step(slot)
             digest = zlib.crc32(np.ascontiguousarray(cycle.ctx.command.motor_velocity).tobytes())
             if digest == int(inputs.digest[k]):
@@ -319,4 +353,6 @@ def replay(
         snapshot = cycle.snapshot()
     finally:
         cycle.close()
-    return ReplayResult(n, matching, first_mismatch, log_dir, snapshot)
+    lost = sum(gap.lost for gap in run.gaps)
+    first_lost = min((gap.first_cycle for gap in run.gaps), default=None)
+    return ReplayResult(n, matching, first_mismatch, log_dir, snapshot, lost, first_lost)

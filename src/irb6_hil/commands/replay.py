@@ -47,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
         "exact": result.exact,
         "first_mismatch": result.first_mismatch,
         "replay_log": str(result.log_dir),
+        "lost_input_cycles": result.lost_input_cycles,
+        "first_lost_cycle": result.first_lost_cycle,
         "original": original,
         "replayed": replayed,
     }
@@ -58,6 +60,10 @@ def run(args: argparse.Namespace) -> int:
         )
         print(f"replayed {result.cycles} cycles; {result.matching_cycles} commands as logged "
               f"({verdict}); new log: {result.log_dir}")  # fmt: skip
+        if result.lost_input_cycles:
+            print(f"  the log lost {result.lost_input_cycles} cycles (the first was cycle "
+                  f"{result.first_lost_cycle}); commands after that depend on inputs it does "
+                  "not hold")  # fmt: skip
         print(f"  {'metric':<34} {'original':>12} {'replayed':>12}")
         for key, value in original.items():
             print(f"  {key:<34} {_text(value):>12} {_text(replayed.get(key)):>12}")

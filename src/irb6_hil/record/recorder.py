@@ -32,7 +32,7 @@ from irb6_hil.errors import ConfigError, Irb6Error
 from irb6_hil.record.config import RecordConfig
 from irb6_hil.record.cycle_record import SCALAR_ATTRS, CycleRecord, RecordLayout
 from irb6_hil.record.mcap_file import FileHeader, Opener, open_binary
-from irb6_hil.record.signals import LOG_ERROR, LOG_INFO
+from irb6_hil.record.signals import LOG_ERROR, LOG_INFO, LOG_WARNING
 from irb6_hil.record.writer import BatchWriter, Event
 
 MIN_QUEUE_S = 10.0
@@ -115,6 +115,9 @@ class Recorder:
         self._writer: BatchWriter | None = None
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
+        # Notified by the writer thread after each drain. Only wait_for_room takes it, so the loop
+        # thread's record() stays lock-free.
+        self._room = threading.Condition()
         self._open = False
         self._closed = False
         self._log = structlog.get_logger("irb6_hil.record")
@@ -233,6 +236,22 @@ class Recorder:
         self._head = head + 1
         return True
 
+    def wait_for_room(self, timeout_s: float = 60.0) -> bool:
+        """Block until the queue can take one more cycle; False after ``timeout_s`` or if closed.
+
+        For runs faster than real time (offline stepping, replay, ``sim --record``), never the
+        daemon's loop: they have no deadline to keep, and they can produce the queue's 10 s of
+        cycles in under a second, so one slow write on the writer thread (an fsync on a busy disk)
+        would otherwise cost cycles of a log that replay must see whole.
+        """
+
+        def room() -> bool:
+            return self._closed or self._head - self._tail < self._capacity
+
+        with self._room:
+            self._room.wait_for(room, timeout_s)
+        return not self._closed and self._head - self._tail < self._capacity
+
     def log(
         self,
         level: int,
@@ -262,15 +281,26 @@ class Recorder:
         self.log(LOG_INFO, f"{old} -> {new}", name="supervisor", log_time_ns=log_time_ns)
 
     def log_command(
-        self, command: str, args: Mapping[str, Any], log_time_ns: int | None = None
+        self,
+        command: str,
+        args: Mapping[str, Any],
+        log_time_ns: int | None = None,
+        refused: str = "",
     ) -> None:
-        """An operator command (start, stop, reset, tare) as an INFO event named ``command``.
+        """An operator command (start, stop, reset, recover, tare) as an event named ``command``:
+        INFO, or WARNING with ``refused`` (the refusal's message) when it was refused.
 
-        The message is JSON ``{"command": ..., "args": ...}`` so that replay can re-apply it
-        between the same two cycles. Called between cycles, like ``ControlCycle.command``.
+        The message is JSON ``{"command": ..., "args": ..., "refused": ...}`` (``refused`` only
+        for a refusal) so that replay can re-apply it between the same two cycles: a refused
+        command may still have acted (a start whose drives would not enable stops the
+        supervisor). Called between cycles, like ``ControlCycle.command``.
         """
-        text = json.dumps({"command": command, "args": dict(args)}, sort_keys=True, default=str)
-        self.log(LOG_INFO, text, name="command", log_time_ns=log_time_ns)
+        data: dict[str, Any] = {"command": command, "args": dict(args)}
+        if refused:
+            data["refused"] = refused
+        text = json.dumps(data, sort_keys=True, default=str)
+        self.log(LOG_WARNING if refused else LOG_INFO, text, name="command",
+                 log_time_ns=log_time_ns)  # fmt: skip
 
     def _request_loss_trip(self) -> None:
         if self._stop_on_loss:
@@ -353,6 +383,8 @@ class Recorder:
             writer.last_error = f"internal: {err!r}"
             self._log.exception("recorder_internal_error")
         self._log.info("recorder_closed", **{k: v for k, v in self.stats().items() if k != "files"})
+        with self._room:  # nothing will drain any more: wake a waiter now, not at its timeout
+            self._room.notify_all()
 
     def _drain(self, writer: BatchWriter) -> None:
         head, tail = self._head, self._tail
@@ -366,6 +398,8 @@ class Recorder:
         ints = self._ring_i[index]
         metas = [self._ring_meta[i] for i in index.tolist()]
         self._tail = head  # the slots are free again
+        with self._room:
+            self._room.notify_all()
         lost_queue = sum(m[1] for m in metas)
         if lost_queue:
             self._log.warning("recorder_queue_full", lost=lost_queue, capacity=self._capacity)

@@ -259,7 +259,6 @@ def write_run(
     recorder.log_state("IDLE", "RUNNING", log_time_ns=synthetic.t0_ns)
     period = 1.0 / rate_hz
     next_wake = time.monotonic()
-    limit = recorder.queue_capacity - 4
     for block in synthetic.blocks(cycles):
         if mutate_block is not None:
             mutate_block(block)
@@ -271,8 +270,7 @@ def write_run(
                 if delay > 0:
                     time.sleep(delay)
             elif wait_for_space:
-                while recorder.queue_depth >= limit:
-                    time.sleep(0.001)
+                recorder.wait_for_room()
             block.fill(rec, row)
             cpu_start = time.thread_time_ns()
             start = time.perf_counter_ns()

@@ -44,6 +44,10 @@ class OfflineStepper:
             skipped=skipped,
             overrun=skipped > 0,
         )
+        # Faster than real time, so wait for the recorder (if any) rather than lose a cycle.
+        recorder = getattr(self.cycle, "recorder", None)
+        if recorder is not None:
+            recorder.wait_for_room()
         self.cycle.step(slot)
         self.index += 1
         self.next_deadline_ns = deadline + self.period_ns

@@ -27,8 +27,6 @@ from irb6_hil.robot.motors import MotorMap
 from irb6_hil.safety import reasons
 from irb6_hil.sim.runner import SimTrace
 
-QUEUE_MARGIN = 16
-
 
 def arm_pose(
     robot: RobotConfig, tool_position_m: npt.NDArray[np.float64]
@@ -53,11 +51,7 @@ def write_trace_log(
 ) -> Path:
     """Record every cycle of ``trace`` under ``directory``; returns the run's log directory."""
     cycles = trace.time_s.shape[0]
-    # The whole run is handed over at once, faster than real time: size the queue to hold it.
-    queue = max(config.record.queue_cycles, cycles + QUEUE_MARGIN)
-    record_config = config.record.model_copy(
-        update={"directory": str(directory), "queue_cycles": queue}
-    )
+    record_config = config.record.model_copy(update={"directory": str(directory)})
     recorder = Recorder(
         record_config,
         RecordLayout(n_motors=5, n_joints=5, clamp_names=reasons.CLAMP_NAMES),
@@ -93,6 +87,8 @@ def write_trace_log(
             )
             rec.supervisor_state = "RUNNING"
             rec.task_phase = str(trace.phase[k])
+            # handed over faster than real time: wait for the writer rather than lose a cycle
+            recorder.wait_for_room()
             recorder.record(rec)
         run_dir = recorder.run_dir
     finally:
