@@ -230,8 +230,11 @@ def test_surface_step_in_contact_recover_then_reset_then_start(
     assert any(m.startswith("recovery: started") for m in messages)
     assert any(m.startswith("recovery: relieved") for m in messages)
     assert "FAULT -> RECOVERING" in messages
-    commands = [json.loads(e.message)["command"] for e in run.events if e.name == "command"]
-    assert commands == ["start", "recover", "reset", "start"]  # replay re-applies the recover
+    commands = [json.loads(e.message) for e in run.events if e.name == "command"]
+    # replay re-applies the recover; and the refused reset, refused again, as it was
+    assert [c["command"] for c in commands] == ["start", "reset", "recover", "reset", "start"]
+    assert [bool(c.get("refused")) for c in commands] == [False, True, False, False, False]
+    assert "the cause of force_ceiling persists" in commands[1]["refused"]
 
 
 def test_a_surface_rising_during_the_recovery_trips_it(config_dir: Path, tmp_path: Path) -> None:

@@ -1,9 +1,9 @@
 """Operator commands of the data path: start [task], stop, reset, recover, tare.
 
 They arrive from the control socket between cycles, on the loop thread (``DataPathCycle.command``
-runs them); a refusal raises an Irb6Error whose message says why. Each accepted command is logged
-to the flight recorder with its arguments, so that replay applies it between the same two
-cycles.
+runs them); a refusal raises an Irb6Error whose message says why. Each command, accepted or
+refused, is logged to the flight recorder with its arguments (and the refusal), so that replay
+applies it between the same two cycles.
 """
 
 from __future__ import annotations
@@ -35,15 +35,25 @@ class OperatorCommands(CycleState):
         }.get(name)
         if handler is None:
             raise Irb6Error(f"unknown command {name!r}: use start, stop, reset, recover or tare")
-        reply = handler(args)
-        if self.recorder is not None:
-            # Logged with its arguments so that replay applies it between the same two cycles.
-            plain = {
-                key: value.model_dump(mode="json") if isinstance(value, BaseModel) else value
-                for key, value in args.items()
-            }
-            self.recorder.log_command(name, plain)
+        try:
+            reply = handler(args)
+        except Irb6Error as err:
+            self._log_command(name, args, refused=str(err))
+            raise
+        self._log_command(name, args)
         return reply
+
+    def _log_command(self, name: str, args: Mapping[str, Any], refused: str = "") -> None:
+        """To the flight recorder with its arguments, so that replay applies it between the same
+        two cycles; refusals too, since some act before they refuse (a start whose drives would
+        not enable has stopped the supervisor)."""
+        if self.recorder is None:
+            return
+        plain = {
+            key: value.model_dump(mode="json") if isinstance(value, BaseModel) else value
+            for key, value in args.items()
+        }
+        self.recorder.log_command(name, plain, refused=refused)
 
     def _cmd_start(self, args: Mapping[str, Any]) -> dict[str, Any]:
         drivers = self.drivers
