@@ -19,6 +19,7 @@ import platform
 import subprocess
 import tempfile
 import time
+from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -91,14 +92,14 @@ def _write_hour(run_dir: Path, cycles: int) -> tuple[WrittenRun, float]:
     return written, time.perf_counter() - started
 
 
-def daemon_path_log(run_dir: Path, seconds: float) -> Path:
+def daemon_path_log(run_dir: Path, seconds: float, overrides: Sequence[str] = ()) -> Path:
     """A log written by the daemon's data path (config/sim.yaml, sim-daq, stepped offline): the
-    paper task back to back (slide shortened to 30 mm so that the tool stays in the workspace)."""
+    paper task back to back (slide shortened to 30 mm so that the tool stays in the workspace),
+    with ``overrides`` (``--set`` strings) on top."""
     config = load_config(
         CONFIG,
-        [f"record.directory={run_dir}", f"record.queue_cycles={int(seconds * RATE_HZ) + 200}",
-         "task.slide_distance_m=0.03"],
-    )  # fmt: skip
+        [f"record.directory={run_dir}", "task.slide_distance_m=0.03", *overrides],
+    )
     cycle = DataPathCycle(config)
     stepper = OfflineStepper(cycle, config.runtime.rate_hz)
     cycle.open()

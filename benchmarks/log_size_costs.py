@@ -26,13 +26,19 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import structlog
+import zstandard
 from mcap.reader import make_reader
 
 from benchmarks.bench_record import RATE_HZ, daemon_path_log
+from irb6_hil.drivers.config import SimSensorConfig
 from irb6_hil.record import CYCLE_TOPICS, RecordConfig
 from irb6_hil.record.codec import ChannelLayout, FieldLayout
+from irb6_hil.record.mcap_writer import (
+    CHUNK_PARAMS_INPUT_BYTES as PARAMS_BYTES,
+)
 from irb6_hil.record.mcap_writer import chunk_compressor, message_header
 from irb6_hil.record.signals import (
     CHANNEL_LAYOUT_KEY,
@@ -81,23 +87,49 @@ def read_cycles(run_dir: Path) -> tuple[list[Cycle], dict[str, ChannelLayout]]:
 
 
 def packed_bytes_per_cycle(
-    cycles: Sequence[Cycle], variant: Variant, *, headers: bool = True, chunk: int = CHUNK_CYCLES
+    cycles: Sequence[Cycle],
+    variant: Variant,
+    *,
+    headers: bool = True,
+    chunk: int = CHUNK_CYCLES,
+    grouped: bool = False,
+    compressor: Callable[[int], zstandard.ZstdCompressor] | None = None,
 ) -> float:
-    """Compressed bytes per cycle of ``cycles`` re-packed through ``variant``."""
-    compressor = chunk_compressor(RecordConfig().zstd_level)
+    """Compressed bytes per cycle of ``cycles`` re-packed through ``variant``: ``grouped`` writes
+    each chunk's messages channel by channel instead of cycle by cycle; ``compressor(size)``
+    gives the compressor for a chunk of ``size`` bytes (default: the recorder's)."""
+    recorders = chunk_compressor(RecordConfig().zstd_level)
     total = 0
     for start in range(0, len(cycles), chunk):
+        messages = [m for cycle in cycles[start : start + chunk] for m in variant(cycle)]
+        if grouped:
+            messages.sort(key=lambda m: (m.channel_id, m.log_time))
         records = bytearray()
-        for cycle in cycles[start : start + chunk]:
-            for m in variant(cycle):
-                if headers:
-                    # the recorder writes the log time as the publish time
-                    records += message_header(
-                        m.channel_id, m.cycle, m.log_time, m.log_time, len(m.data)
-                    )
-                records += m.data
-        total += len(compressor.compress(bytes(records))) + CHUNK_RECORD_BYTES
+        for m in messages:
+            if headers:
+                # the recorder writes the log time as the publish time
+                records += message_header(
+                    m.channel_id, m.cycle, m.log_time, m.log_time, len(m.data)
+                )
+            records += m.data
+        zstd = compressor(len(records)) if compressor is not None else recorders
+        total += len(zstd.compress(bytes(records))) + CHUNK_RECORD_BYTES
     return total / len(cycles)
+
+
+def zstd_for(
+    level: int, fixed_size: int | None = None
+) -> Callable[[int], zstandard.ZstdCompressor]:
+    """Compressors at ``level`` with parameters for ``fixed_size`` bytes (the recorder's way) or,
+    if None, for each chunk's own size."""
+
+    def make(size: int) -> zstandard.ZstdCompressor:
+        params = zstandard.ZstdCompressionParameters.from_level(
+            level, source_size=fixed_size or size
+        )
+        return zstandard.ZstdCompressor(compression_params=params)
+
+    return make
 
 
 def unchanged(cycle: Cycle) -> Cycle:
@@ -167,6 +199,11 @@ def digest_16_bits(cycle: Cycle) -> Cycle:
     return [replace(m, data=_DIGEST.sub(cut, m.data)) if m.topic == COMMAND else m for m in cycle]
 
 
+def sequence_zero(cycle: Cycle) -> Cycle:
+    """Every message header's sequence 0 (MCAP: optional) instead of the cycle index."""
+    return [replace(m, cycle=0) for m in cycle]
+
+
 def no_cycle_field(cycle: Cycle) -> Cycle:
     """/irb6/timing without its cycle field (the message sequence carries the cycle index)."""
     return [replace(m, data=_CYCLE_FIELD.sub(b"", m.data)) for m in cycle]
@@ -176,10 +213,11 @@ def report(cycles: Sequence[Cycle], layouts: dict[str, ChannelLayout]) -> str:
     """The markdown tables."""
     base = packed_bytes_per_cycle(cycles, unchanged)
 
-    def saved(variant: Variant, *, headers: bool = True, chunk: int = CHUNK_CYCLES) -> float:
-        return base - packed_bytes_per_cycle(cycles, variant, headers=headers, chunk=chunk)
+    def saved(variant: Variant, **packing: Any) -> float:
+        return base - packed_bytes_per_cycle(cycles, variant, **packing)
 
     mb_h = RATE_HZ * 3600 / 1e6
+    long_chunks = saved(unchanged, chunk=round(30 * RATE_HZ), compressor=zstd_for(19))
     lines = [
         f"{len(cycles)} cycles; as written: {base:.1f} B/cycle = {base * mb_h:.1f} MB/h",
         "",
@@ -191,6 +229,11 @@ def report(cycles: Sequence[Cycle], layouts: dict[str, ChannelLayout]) -> str:
         f"| command digest 16 instead of 32 bits | {saved(digest_16_bits):.1f} |",
         f"| no cycle field on /irb6/timing | {saved(no_cycle_field):.1f} |",
         f"| 1 s chunks instead of 0.5 s | {saved(unchanged, chunk=2 * CHUNK_CYCLES):.1f} |",
+        f"| MCAP sequence 0 in every message | {saved(sequence_zero):.1f} |",
+        f"| each chunk's messages channel by channel | {saved(unchanged, grouped=True):.1f} |",
+        f"| zstd level 19 | {saved(unchanged, compressor=zstd_for(19, PARAMS_BYTES)):.1f} |",
+        f"| zstd level 22 | {saved(unchanged, compressor=zstd_for(22, PARAMS_BYTES)):.1f} |",
+        f"| 30 s chunks, zstd level 19 for their size | {long_chunks:.1f} |",
         "",
         "| topic | field | values | B/cycle of the field | B/cycle of its last digit |",
         "|---|---|---:|---:|---:|",
@@ -210,12 +253,44 @@ def report(cycles: Sequence[Cycle], layouts: dict[str, ChannelLayout]) -> str:
     return "\n".join(lines)
 
 
+def noise_report(seconds: float, force_noise_n: Sequence[float]) -> str:
+    """File size against the simulated sensor's noise (moment noise scaled alike): how much of
+    the log is the noise of one sensor model."""
+    default = SimSensorConfig()
+    lines = [
+        "| force noise (N rms) | file B/cycle | MB/h | fields alone B/cycle |",
+        "|---:|---:|---:|---:|",
+    ]
+    for noise in force_noise_n:
+        moment = default.moment_noise_std_nm * noise / default.force_noise_std_n
+        overrides = (f"drivers.sim.force_noise_std_n={noise}",
+                     f"drivers.sim.moment_noise_std_nm={moment}")  # fmt: skip
+        with tempfile.TemporaryDirectory(prefix="irb6-size-") as tmp:
+            run_dir = daemon_path_log(Path(tmp), seconds, overrides)
+            size = sum(path.stat().st_size for path in run_dir.glob("*.mcap"))
+            cycles, _ = read_cycles(run_dir)
+        fields = packed_bytes_per_cycle(cycles, unchanged, headers=False)
+        per_cycle = size / len(cycles)
+        lines.append(
+            f"| {noise:g} | {per_cycle:.1f} | {per_cycle * RATE_HZ * 3600 / 1e6:.1f} "
+            f"| {fields:.1f} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Write the log, print the tables."""
     parser = argparse.ArgumentParser(prog="python -m benchmarks.log_size_costs")
     parser.add_argument("--seconds", type=float, default=60.0, help="simulated seconds of log")
+    parser.add_argument(
+        "--noise", type=float, nargs="+", metavar="N",
+        help="instead: one log per force-sensor noise (N rms), file size against noise",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     structlog.configure(wrapper_class=structlog.make_filtering_bound_logger(logging.ERROR))
+    if args.noise:
+        print(noise_report(args.seconds, args.noise))
+        return 0
     with tempfile.TemporaryDirectory(prefix="irb6-size-") as tmp:
         cycles, layouts = read_cycles(daemon_path_log(Path(tmp), args.seconds))
     print(report(cycles, layouts))
