@@ -250,7 +250,41 @@ def report(cycles: Sequence[Cycle], layouts: dict[str, ChannelLayout]) -> str:
                 (whole, f"| {topic} | {field.key} | {field.count} | {whole:.1f} | {digit} |")
             )
     lines += [row for _, row in sorted(rows, key=lambda r: -r[0])]
+    lines += ["", "| levers together | B/cycle | MB/h |", "|---|---:|---:|"]
+    for name, variant in combinations(layouts[CONTROLLER]).items():
+        packed = packed_bytes_per_cycle(cycles, variant)
+        lines.append(f"| {name} | {packed:.1f} | {packed * mb_h:.1f} |")
     return "\n".join(lines)
+
+
+def chain(*variants: Variant) -> Variant:
+    """The variants applied one after the other."""
+
+    def run(cycle: Cycle) -> Cycle:
+        for variant in variants:
+            cycle = variant(cycle)
+        return cycle
+
+    return run
+
+
+def combinations(controller: ChannelLayout) -> dict[str, Variant]:
+    """The levers that keep every listed field, and what dropping e and e' adds to them."""
+    no_e = chain(
+        *(field_edit(CONTROLLER, controller, field, last_digit=False)
+          for field in controller.fields if field.key in ("e", "e_dot"))
+    )  # fmt: skip
+    return {
+        "7 topics, sequence 0": chain(merged_topics, sequence_zero),
+        "7 topics, sequence 0, 16-bit digest": chain(merged_topics, sequence_zero, digest_16_bits),
+        "7 topics, sequence 0, 16-bit digest, e and e' out": chain(
+            no_e, merged_topics, sequence_zero, digest_16_bits
+        ),
+        "one topic, sequence 0": chain(one_topic, sequence_zero),
+        "one topic, sequence 0, 16-bit digest, e and e' out": chain(
+            no_e, digest_16_bits, one_topic, sequence_zero
+        ),
+    }
 
 
 def noise_report(seconds: float, force_noise_n: Sequence[float]) -> str:
