@@ -19,6 +19,7 @@ The costs overlap (zstd finds matches across fields), so they do not add up exac
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import re
 import sys
@@ -179,6 +180,41 @@ def merged_topics(cycle: Cycle) -> Cycle:
     return out
 
 
+def _zigzag_varint(value: int) -> bytes:
+    """Protobuf's signed varint: zigzag, then 7 bits a byte."""
+    n = (value << 1) ^ (value >> 63)
+    out = bytearray()
+    while n > 0x7F:
+        out.append(n & 0x7F | 0x80)
+        n >>= 7
+    out.append(n)
+    return bytes(out)
+
+
+def packed_varints(layouts: dict[str, ChannelLayout]) -> Variant:
+    """An estimate of a binary encoding (protobuf-like): every field as a one-byte tag, a length,
+    and its values at the same resolution as zigzag varints (strings as bytes)."""
+
+    def encode(m: Message) -> Message:
+        values = json.loads(m.data)
+        out = bytearray()
+        for i, field in enumerate(layouts[m.topic].fields):
+            value = values[field.key]
+            body = bytearray()
+            for x in value if isinstance(value, list) else [value]:
+                if isinstance(x, str):
+                    body += x.encode()
+                elif x is None:
+                    body.append(0)
+                else:
+                    scaled = x * 10**field.decimals if field.kind == "f" else x
+                    body += _zigzag_varint(round(scaled))
+            out += bytes([(i + 1) << 3 | 2]) + _zigzag_varint(len(body)) + body
+        return replace(m, data=bytes(out))
+
+    return lambda cycle: [encode(m) for m in cycle]
+
+
 def one_topic(cycle: Cycle) -> Cycle:
     """Every channel's object under one key of a single message."""
     body = b",".join(b'"%d":' % i + m.data for i, m in enumerate(cycle))
@@ -217,6 +253,7 @@ def report(cycles: Sequence[Cycle], layouts: dict[str, ChannelLayout]) -> str:
         return base - packed_bytes_per_cycle(cycles, variant, **packing)
 
     mb_h = RATE_HZ * 3600 / 1e6
+    binary = saved(packed_varints(layouts))
     long_chunks = saved(unchanged, chunk=round(30 * RATE_HZ), compressor=zstd_for(19))
     lines = [
         f"{len(cycles)} cycles; as written: {base:.1f} B/cycle = {base * mb_h:.1f} MB/h",
@@ -226,6 +263,7 @@ def report(cycles: Sequence[Cycle], layouts: dict[str, ChannelLayout]) -> str:
         f"| every MCAP message header left out | {saved(unchanged, headers=False):.1f} |",
         f"| 7 topics: joints into motors, setpoint into controller | {saved(merged_topics):.1f} |",
         f"| one topic for all per-cycle channels | {saved(one_topic):.1f} |",
+        f"| binary estimate: packed zigzag varints, same resolution | {binary:.1f} |",
         f"| command digest 16 instead of 32 bits | {saved(digest_16_bits):.1f} |",
         f"| no cycle field on /irb6/timing | {saved(no_cycle_field):.1f} |",
         f"| 1 s chunks instead of 0.5 s | {saved(unchanged, chunk=2 * CHUNK_CYCLES):.1f} |",
