@@ -57,7 +57,8 @@ class Recorder:
     """Records every cycle to numbered MCAP files. Construct and :meth:`open` at start-up.
 
     ``record``, ``log*``, ``loss_trip_requested`` are for the loop thread; ``stats`` may be called
-    from any thread; ``open`` and ``close`` block and belong to start-up and shutdown.
+    from any thread; ``open`` and ``close`` block and belong to start-up and shutdown;
+    ``wait_for_room`` blocks too: for producers faster than real time, never the daemon's loop.
     """
 
     def __init__(
