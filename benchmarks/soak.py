@@ -12,7 +12,9 @@ is force-caused (a ``surface_step`` in contact leaves the tool pressed into the 
 loaded with the project's loader and every trip in it is classified (``classify``):
 
 * **injected**: a fault whose kind can cause that reason (``INJECTED_TRIPS``) started at most
-  ``EARLY_S`` after the trip and ended (a one-shot: started) at most ``GRACE_S`` before it;
+  ``EARLY_S`` after the trip and ended (a one-shot: started) at most ``GRACE_S`` before it; or
+  a contact_lost whose force phase began with a contact detected inside a ``force_noise_burst``
+  (the noise looked like the surface, the controller found none below it: a false contact);
 * **deadline_miss from host stalls**: a ``deadline_miss`` without such a fault, where the timing
   channel shows skipped slots in the tripping cycle or the ``STALL_LOOKBACK_CYCLES`` before it,
   and either every one of those cycles computed within one period (the loop was ready but not
@@ -366,6 +368,27 @@ def _injected_by(t_fault: float, reason: str, schedule: FaultSchedule) -> Fault 
     return None
 
 
+def _false_contact_by(run: RunLog, t_trip: float, schedule: FaultSchedule) -> Fault | None:
+    """The force-noise burst inside which the contact that a contact_lost trip's force phase began
+    with was detected, if any. The burst's noise looked like the surface (a false contact), the
+    controller found none below it, and contact_lost stopped the slide: the injected fault's own
+    consequence, however long the settle phase between them took (seen in the one-hour soak)."""
+    supervisor = run.channels.get("/irb6/supervisor")
+    if supervisor is None:
+        return None
+    t, phase = supervisor["t"], supervisor["phase"].astype(str)
+    approaching = np.nonzero((phase == "approach") & (t <= t_trip))[0]
+    if approaching.size == 0 or approaching[-1] + 1 >= t.size:
+        return None
+    t_contact = float(t[approaching[-1] + 1])  # the first cycle after the approach: contact
+    for fault in schedule.faults:
+        if fault.kind != "force_noise_burst":
+            continue
+        if fault.start_s - EARLY_S <= t_contact <= fault.end_s + EARLY_S:
+            return fault
+    return None
+
+
 def _lateness(run: RunLog, log_time_ns: int, tally: Tally) -> tuple[int, float, float, float]:
     """Around a deadline_miss logged at ``log_time_ns``: the skipped slots and the longest cycle
     compute (ms) in the tripping cycle and the STALL_LOOKBACK_CYCLES before it, the period (ms)
@@ -390,8 +413,14 @@ def classify(run: RunLog, schedule: FaultSchedule, tally: Tally, period_s: float
         reason, _, message = event.message.partition(" ")
         trip = Trip(event.t, reason, message)
         fault = _injected_by(event.t + period_s, reason, schedule)
+        false_contact = None
+        if reason == r.CONTACT_LOST:
+            false_contact = _false_contact_by(run, event.t, schedule)
         if fault is not None:
             trip.verdict, trip.cause = "injected", fault.spec()
+        elif false_contact is not None:
+            trip.verdict = "injected"
+            trip.cause = f"{false_contact.spec()}, a false contact during the approach"
         elif trips and event.t - trips[-1].t_s <= GRACE_S:
             last = trips[-1]
             trip.cause = f"{event.t - last.t_s:.2f} s after the {last.verdict} {last.reason} trip"
