@@ -12,6 +12,7 @@ from irb6_hil.analysis.loader import load_log
 from irb6_hil.analysis.replay import logged_commands, replay
 from irb6_hil.cli import main
 from irb6_hil.errors import ConfigError, DriverError, Irb6Error
+from irb6_hil.record.mcap_scan import LogFormatError
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper
 
@@ -79,14 +80,32 @@ def test_replay_with_other_config_writes_a_new_log(
     assert report["matching_cycles"] < report["cycles"]
     assert Path(report["replay_log"]).is_dir()
     assert set(report["original"]) == set(report["replayed"])
+    # the replayed run ran the task: the same inputs give the same impact, other forces after it
+    assert report["replayed"]["impact_time_s"] == report["original"]["impact_time_s"]
+    assert report["replayed"]["slide_mean_fz_n"] is not None
 
 
-def test_replay_refuses_a_log_without_inputs(tmp_path: Path) -> None:
-    """A file that is no irb6-hil log is a clear error, not a crash."""
+def test_replay_refuses_a_file_that_is_no_mcap(tmp_path: Path) -> None:
+    """A file that is no irb6-hil log is a clear error naming the file, not a crash."""
     bogus = tmp_path / "x.mcap"
     bogus.write_bytes(b"not an mcap file")
-    with pytest.raises((ConfigError, Exception)):
+    with pytest.raises(LogFormatError, match=f"{bogus}: not an MCAP file"):
         replay([bogus])
+
+
+def test_replay_refuses_a_sim_trace(
+    config_dir: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A `sim --record` trace has no data-path inputs and no commands: replaying it would run an
+    idle cycle and report its zero commands as matching. It is refused, naming the log."""
+    assert main(["sim", "--config", str(config_dir / "paper-flat.yaml"), "--record",
+                 str(tmp_path)]) == 0  # fmt: skip
+    (run_dir,) = [p for p in tmp_path.iterdir() if p.is_dir()]
+    capsys.readouterr()
+    with pytest.raises(ConfigError, match=f"{run_dir}: this log was written by `irb6-hil sim"):
+        replay([run_dir], out_dir=tmp_path / "replay")
+    assert main(["replay", str(run_dir), "--out", str(tmp_path / "replay")]) == 2
+    assert "cannot be replayed" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["paper-flat.yaml", "paper-incline.yaml"])

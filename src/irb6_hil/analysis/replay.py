@@ -45,9 +45,11 @@ from irb6_hil.record.signals import (
     COMMAND,
     INPUT,
     META_RUN,
+    META_SOURCE,
     MOTORS,
     SENSOR,
     SENSOR_CONVERSION,
+    SIM_TRACE_SOURCE,
     TIMING,
 )
 from irb6_hil.runtime.cycle import DataPathCycle
@@ -86,6 +88,14 @@ class ReplayInputs:
     @classmethod
     def from_log(cls, run: RunLog) -> ReplayInputs:
         """The inputs of ``run``; a ConfigError if the log has no replay inputs."""
+        if run.metadata.get(META_RUN, {}).get(META_SOURCE) == SIM_TRACE_SOURCE:
+            # A trace of `irb6-hil sim` holds no data-path inputs and no motor commands: a
+            # replay would run the idle cycle and "match" the zero commands, which proves nothing.
+            raise ConfigError(
+                "this log was written by `irb6-hil sim --record` (a simulator trace, without the "
+                "daemon's sensor and encoder inputs or its motor commands): it cannot be replayed; "
+                "record a daemon run (`irb6-hil run`) to replay it"
+            )
         if INPUT in run.channels:
             return cls._from_layout_1(run)
         sensor, timing = run.channels[SENSOR], run.channels[TIMING]
@@ -295,7 +305,10 @@ def replay(
     source = str(paths[0])
     original = logged_config(run, source)
     use = config if config is not None else original
-    inputs = ReplayInputs.from_log(run)
+    try:
+        inputs = ReplayInputs.from_log(run)
+    except ConfigError as err:
+        raise ConfigError(f"{source}: {err}") from err
     directory = out_dir if out_dir is not None else Path(tempfile.mkdtemp(prefix="irb6-replay-"))
     use = use.model_copy(
         update={

@@ -65,6 +65,8 @@ GAP = f"{NAMESPACE}/gap"  # cycles the recorder lost (full queue, disk error)
 # MCAP metadata record names and keys.
 META_RUN = "irb6-hil"  # version, run id, file index, layout, rate
 META_CONFIG = "config"  # the resolved configuration as JSON under key "json"
+META_SOURCE = "source"  # META_RUN key: what wrote the log, when not the daemon
+SIM_TRACE_SOURCE = "irb6-hil sim"  # a simulator trace: no data-path inputs or commands
 CHANNEL_LAYOUT_KEY = "irb6.layout"  # channel metadata: the fixed-width layout of its messages
 CHANNEL_SLOT_KEY = "irb6.cycle_slot"  # channel metadata: position within a cycle's messages
 CHANNEL_CLAMPS_KEY = "irb6.clamp_bits"  # command channel metadata: bit i -> clamp name

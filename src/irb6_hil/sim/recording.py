@@ -21,6 +21,7 @@ import numpy.typing as npt
 from irb6_hil import __version__
 from irb6_hil.config.schema import Irb6Config
 from irb6_hil.record import Recorder, RecordLayout
+from irb6_hil.record.signals import META_SOURCE, SIM_TRACE_SOURCE
 from irb6_hil.robot.config import RobotConfig
 from irb6_hil.robot.kinematics import Kinematics
 from irb6_hil.robot.motors import MotorMap
@@ -58,7 +59,7 @@ def write_trace_log(
         rate_hz=config.runtime.rate_hz,
         resolved_config_json=config.model_dump_json(),
         config_file=config_path,
-        run_metadata={"software_version": __version__, "source": "irb6-hil sim"},
+        run_metadata={"software_version": __version__, META_SOURCE: SIM_TRACE_SOURCE},
     )
     period_ns = round(1e9 / config.runtime.rate_hz)
     joints, counts = arm_pose(config.robot, trace.position_m)
