@@ -110,6 +110,20 @@ def test_check_config_exit_codes(config_dir: Path, capsys: pytest.CaptureFixture
     assert main(["check-config", str(config_dir / "missing.yaml")]) == 1
 
 
+def test_check_config_takes_config_like_every_command(
+    config_dir: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """`check-config --config FILE` works as `check-config FILE`; neither or both is a usage
+    error that says so."""
+    assert main(["check-config", "--config", str(config_dir / "paper-flat.yaml")]) == 0
+    assert capsys.readouterr().out.rstrip().endswith("paper-flat.yaml: ok")
+    for argv in (["check-config"], ["check-config", "a.yaml", "--config", "b.yaml"]):
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        assert exit_info.value.code == 2
+        assert "give the configuration file once" in capsys.readouterr().err
+
+
 def test_extends_merges_and_overrides(tmp_path: Path, config_dir: Path) -> None:
     """A file that extends another takes its values and overrides only what it names."""
     child = tmp_path / "child.yaml"

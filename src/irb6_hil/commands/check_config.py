@@ -1,4 +1,4 @@
-"""`irb6-hil check-config FILE`: validate a configuration and print its stability margins."""
+"""`irb6-hil check-config FILE` (or `--config FILE`): validate a config, print its margins."""
 
 from __future__ import annotations
 
@@ -19,9 +19,12 @@ def register(subparsers: Any) -> None:
         "eq (21) and the closed-loop stability over the configured environment stiffness range. "
         "Exits 1 when the configuration is invalid or unstable.",
     )
-    parser.add_argument("file", type=Path, help="configuration YAML file")
+    parser.add_argument("file", type=Path, nargs="?", help="configuration YAML file")
+    # Every other command takes --config FILE; accept it here too rather than fail on it.
+    parser.add_argument("--config", type=Path, dest="config_file", metavar="FILE",
+                        help="the same as FILE")  # fmt: skip
     add_set_option(parser)
-    parser.set_defaults(handler=run)
+    parser.set_defaults(handler=run, parser=parser)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -32,6 +35,9 @@ def run(args: argparse.Namespace) -> int:
     from irb6_hil.control.stability import analyse_config
     from irb6_hil.errors import ConfigError
 
+    if (args.file is None) == (args.config_file is None):
+        args.parser.error("give the configuration file once: FILE or --config FILE")
+    args.file = args.file or args.config_file
     try:
         config = load_config(args.file, args.overrides, check_stability=False)
     except ConfigError as err:
