@@ -200,3 +200,17 @@ def test_status_text_shows_a_nested_trip_and_subsystem_states() -> None:
     assert "last trip      workspace (category 1): z outside" in text
     assert "actuator       disabled" in text and "state          FAULT (approach)" in text
     assert "last trip      none" in format_status({"ok": True, "runtime": {}})
+
+
+def test_status_text_gives_tool_speed_in_m_s_and_motor_velocity_in_rad_s() -> None:
+    """The command line names each unit: the largest motor velocity is rad/s, not m/s."""
+    from irb6_hil.commands.control import format_status
+
+    reply = {
+        "ok": True,
+        "runtime": {},
+        "command": {"cartesian_velocity_m_per_s": [0.0, 0.06, -0.08],
+                    "motor_velocity_rad_s": [0.5, -17.18, 0.0, 0.0, 0.0]},
+        "max_abs_command": 17.18,
+    }  # fmt: skip
+    assert "command        tool 0.1 m/s, motors max |v| 17.18 rad/s" in format_status(reply)

@@ -52,13 +52,17 @@ def analyse(path: Path, plot_dir: Path | None, validate_crcs: bool) -> dict[str,
     """Everything ``analyze`` reports about one run, as JSON values."""
     from irb6_hil.analysis.loader import load_log
     from irb6_hil.analysis.metrics import compute_metrics
+    from irb6_hil.analysis.tasks import split_tasks
 
     log = load_log(path, validate_crcs=validate_crcs)
     result: dict[str, Any] = {"log": str(path), "truncated": log.truncated}
+    trips = log.trips()
     if log.cycles:
-        result.update(compute_metrics(log.metrics_input()).as_dict())
+        series = log.metrics_input()
+        result.update(compute_metrics(series).as_dict())
+        result["tasks"] = [task.as_dict() for task in split_tasks(series, trips)]
     result["timing"] = log.timing_summary()
-    result["trips"] = [{"t": e.t, "message": e.message} for e in log.trips()]
+    result["trips"] = [{"t": e.t, "message": e.message} for e in trips]
     if plot_dir is not None and log.cycles:
         from irb6_hil.analysis.plots import write_plots
 
@@ -79,6 +83,7 @@ def format_text(result: dict[str, Any]) -> str:
         lines.append(format_table(PaperMetrics(**values), title=title))
     else:
         lines.append(f"{title}: no cycles")
+    lines += format_tasks(result.get("tasks", []))
     timing = result["timing"]
     for key, label in (("wake_latency_us", "wake-up latency"), ("compute_us", "compute time")):
         if key in timing:
@@ -92,6 +97,40 @@ def format_text(result: dict[str, Any]) -> str:
     lines.append(f"  {'safety trips':<42} {len(result['trips']):>10d}")
     lines += [f"    {trip['t']:9.3f} s  {trip['message']}" for trip in result["trips"]]
     return "\n".join(lines)
+
+
+# (heading, key, width, format) of the per-task table's metric columns
+TASK_COLUMNS = (
+    ("impact s", "impact_time_s", 9, ".3f"),
+    ("peak N", "impact_peak_n", 8, ".2f"),
+    ("settle s", "settling_time_s", 9, ".3f"),
+    ("slide Fz N", "slide_mean_fz_n", 11, ".3f"),
+    ("err std N", "slide_std_error_n", 10, ".3f"),
+    ("Fy/|Fz|", "friction_ratio", 8, ".3f"),
+)
+
+
+def format_tasks(tasks: list[dict[str, Any]]) -> list[str]:
+    """One line per task, when the run-wide table does not already say it all: several tasks,
+    or one that started after the log did (the run-wide times count from the log's start)."""
+    if not tasks or (len(tasks) == 1 and tasks[0]["start_t"] <= 0.05):
+        return []
+    heading = f"    {'#':>3} {'start s':>9}  {'last phase':<18}" + "".join(
+        f" {title:>{width}}" for title, _key, width, _fmt in TASK_COLUMNS
+    )
+    lines = [f"  tasks: {len(tasks)} (times from each task's start, the move left out)", heading]
+    for task in tasks:
+        ended = task["last_phase"]
+        if task["trips"]:
+            ended += ", " + task["trips"][0].split(" ", 1)[0]  # the trip's reason
+        elif task["log_ends"]:
+            ended += ", log ends"
+        cells = "".join(
+            f" {'-' if task[key] is None else format(task[key], fmt):>{width}}"
+            for _title, key, width, fmt in TASK_COLUMNS
+        )
+        lines.append(f"    {task['index']:>3} {task['start_t']:>9.3f}  {ended:<18}{cells}")
+    return lines
 
 
 def run(args: argparse.Namespace) -> int:

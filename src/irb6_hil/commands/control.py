@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -95,6 +96,18 @@ def _trip_text(trip: Any) -> str:
     return str(trip)
 
 
+def _command_lines(reply: dict[str, Any]) -> list[str]:
+    """The commanded tool speed (m/s) and the largest motor velocity (rad/s): two units, so
+    neither is shown under the other's name."""
+    parts = []
+    tool = reply.get("command", {}).get("cartesian_velocity_m_per_s")
+    if tool is not None:
+        parts.append(f"tool {math.hypot(*tool):.4g} m/s")
+    if "max_abs_command" in reply:  # max |motor velocity|
+        parts.append(f"motors max |v| {reply['max_abs_command']:.4g} rad/s")
+    return [f"command        {', '.join(parts)}"] if parts else []
+
+
 def format_status(reply: dict[str, Any]) -> str:
     """Readable lines for a status reply."""
     runtime = reply.get("runtime", {})
@@ -113,8 +126,7 @@ def format_status(reply: dict[str, Any]) -> str:
         f"max {_us(compute, 'max_us')}",
         f"last trip      {_trip_text(last_trip(reply))}",
     ]
-    if "max_abs_command" in reply:
-        lines.append(f"command        max |v| {reply['max_abs_command']:.4g} m/s")
+    lines += _command_lines(reply)
     shown = {"ok", "state", "phase", "runtime", "last_trip", "max_abs_command", "command"}
     for key, value in reply.items():
         if key in shown:
