@@ -110,3 +110,26 @@ def test_analyze_lists_the_tasks(
     # 30 idle cycles, then the task: its clock reads one period at its first cycle (cycle 30)
     first_task = report["tasks"][0]
     assert first_task["impact_time_s"] == pytest.approx(report["impact_time_s"] - 29 / 120)
+
+
+def test_a_task_ended_by_a_trip_names_it(config_dir: Path, tmp_path: Path) -> None:
+    """A non-finite force 2 s into the run trips the task; its line names the trip."""
+    cycle, stepper = open_offline_cycle(
+        config_dir / "paper-flat.yaml",
+        [f"record.directory={tmp_path}"],
+        faults=["2.0+0.05:nan_force:z"],
+    )
+    try:
+        stepper.step()
+        cycle.command("start", {})
+        stepper.run_until(cycle.is_stopped, 600)
+        stepper.run_until(lambda: False, 10)
+        assert cycle.recorder is not None
+        run_dir = cycle.recorder.run_dir
+    finally:
+        cycle.close()
+    log = load_log(run_dir)
+    (task,) = split_tasks(log.metrics_input(), log.trips())
+    assert task.trips and task.trips[0].startswith("non_finite")
+    assert not task.log_ends
+    assert 1.9 < task.end_t < 2.1
