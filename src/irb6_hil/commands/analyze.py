@@ -115,7 +115,7 @@ def format_tasks(tasks: list[dict[str, Any]]) -> list[str]:
     or one that started after the log did (the run-wide times count from the log's start)."""
     if not tasks or (len(tasks) == 1 and tasks[0]["start_t"] <= 0.05):
         return []
-    heading = f"    {'#':>3} {'start s':>9}  {'last phase':<18}" + "".join(
+    heading = f"    {'#':>3} {'start s':>9}  {'last phase':<22}" + "".join(
         f" {title:>{width}}" for title, _key, width, _fmt in TASK_COLUMNS
     )
     lines = [f"  tasks: {len(tasks)} (times from each task's start, the move left out)", heading]
@@ -129,7 +129,7 @@ def format_tasks(tasks: list[dict[str, Any]]) -> list[str]:
             f" {'-' if task[key] is None else format(task[key], fmt):>{width}}"
             for _title, key, width, fmt in TASK_COLUMNS
         )
-        lines.append(f"    {task['index']:>3} {task['start_t']:>9.3f}  {ended:<18}{cells}")
+        lines.append(f"    {task['index']:>3} {task['start_t']:>9.3f}  {ended:<22}{cells}")
     return lines
 
 
