@@ -191,6 +191,11 @@ def machine_description() -> str:
     return f"{text}\nkernel: {platform.release()} ({platform.version()})"
 
 
+def machine_block() -> list[str]:
+    """The machine description as the closing lines of a results file."""
+    return ["Machine (`lscpu | head`):", "", "```", machine_description(), "```", ""]
+
+
 def _row(name: str, value: str, target: str = "", verdict: str = "") -> str:
     return f"| {name} | {value} | {target} | {verdict} |"
 
@@ -309,12 +314,7 @@ def write_results(
             "",
             *notes,
             "",
-            "Machine:",
-            "",
-            "```",
-            machine_description(),
-            "```",
-            "",
+            *machine_block(),
         ]
     )
     path.write_text(text)

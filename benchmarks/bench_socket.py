@@ -30,7 +30,7 @@ from typing import Any
 
 import structlog
 
-from benchmarks.bench_runtime import WARM_UP_S, machine_description, steal_seconds
+from benchmarks.bench_runtime import WARM_UP_S, machine_block, steal_seconds
 from irb6_hil import __version__
 from irb6_hil.config.loader import validate
 from irb6_hil.runtime.config import RuntimeConfig
@@ -191,12 +191,7 @@ def write_results(path: Path, windows: list[Window], priority: int) -> str:
             "task running), the three windows one after the other after a 1 s warm-up.",
             "- Steal: hypervisor steal time during the window, summed over all vCPUs (/proc/stat).",
             "",
-            "Machine (`lscpu | head`):",
-            "",
-            "```",
-            machine_description(),
-            "```",
-            "",
+            *machine_block(),
         ]
     )
     path.write_text(text)
