@@ -8,6 +8,7 @@ import io
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -235,11 +236,11 @@ def test_wait_for_room_returns_once_the_recorder_is_closed(run_dir: Path) -> Non
 
 @pytest.fixture
 def small_tmpfs(tmp_path: Path) -> Iterator[Path]:
-    """A 256 KiB tmpfs, if this machine lets us mount one (root, no container restriction)."""
+    """A 128 KiB tmpfs, if this machine lets us mount one (root, no container restriction)."""
     mount_point = tmp_path / "small"
     mount_point.mkdir()
     result = subprocess.run(
-        ["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mount_point)],
+        ["mount", "-t", "tmpfs", "-o", "size=128k", "tmpfs", str(mount_point)],
         capture_output=True,
         text=True,
         check=False,
@@ -258,9 +259,20 @@ def test_full_filesystem(small_tmpfs: Path) -> None:
     """A real full filesystem: the loop goes on, loss is reported, recording resumes when freed."""
     run_dir = small_tmpfs / "run"
 
-    def free_space(recorder: object, index: int) -> None:
-        if index == 2500:  # the operator deletes the first file
+    freed_at: list[int] = []
+
+    def free_space(recorder: Recorder, index: int) -> None:
+        # Once the recorder has reported the full disk, the operator deletes the full file.
+        # (Deleting it at a fixed cycle raced the disk filling up: when the file was still open
+        # then, its space stayed in use until the write failed at close, too late to resume.)
+        if not freed_at and recorder.stats()["errors"] >= 1:
             (run_dir / "run-0001.mcap").unlink(missing_ok=True)
+            freed_at.append(index)
+        elif freed_at and not recorder.stats()["file_open"]:
+            # The writer retries every 0.05 s: each cycle waits 10 ms until a file is open again
+            # (at most 30 s in all), so that the run cannot end before the retry on a loaded
+            # machine. The test fails below if the writer never resumed.
+            time.sleep(0.01)
 
     with switch_interval(0.0005):
         written = write_run(
@@ -273,5 +285,7 @@ def test_full_filesystem(small_tmpfs: Path) -> None:
     assert "No space left on device" in stats["last_error"]
     assert stats["cycles_lost"] > 0
     assert written.recorder.loss_trip_requested
+    assert freed_at, "the disk never filled up"
+    assert list(run_dir.glob("*.mcap")), "recording never resumed after the space was freed"
     run = load_log(run_dir)
     assert sum(g.lost for g in run.gaps) >= 1
