@@ -116,8 +116,9 @@ def test_paper_flat_over_socketcan(paper_peer: subprocess.Popen[str], tmp_path: 
     from irb6_hil.runtime.cycle import DataPathCycle
     from irb6_hil.runtime.offline import run_task
 
-    config = load_config(
-        REPO / "config/socketcan.yaml", [f"record.directory={tmp_path}"], check_stability=False
-    )
+    # A 100 mm slide instead of 300 mm: each cycle runs as plain Python in an emulated guest
+    # (about 0.15 s a cycle), and a second of sliding shows the held force and the friction.
+    overrides = [f"record.directory={tmp_path}", "task.slide_distance_m=0.1"]
+    config = load_config(REPO / "config/socketcan.yaml", overrides, check_stability=False)
     snapshot = run_task(DataPathCycle(config), config.runtime.rate_hz)
     assert_paper_flat_run(snapshot)
