@@ -58,7 +58,8 @@ def hammer(
 ) -> None:
     """Send ``HAMMER_PAYLOADS`` in turn, each on a new connection, until ``stop`` is set or
     ``requests`` have been sent; every third client leaves without reading the reply. Counts
-    ``sent`` and ``errors`` (OSError on connect, send or receive)."""
+    ``sent`` and ``errors`` (OSError on connect, send or receive) in ``counts``, which must be
+    this thread's own (``+=`` on a shared dict can lose counts between threads)."""
     i = 0
     while (stop is None or not stop.is_set()) and (requests == 0 or i < requests):
         payload = HAMMER_PAYLOADS[i % len(HAMMER_PAYLOADS)]
@@ -99,11 +100,11 @@ def measure(daemon: Daemon, name: str, seconds: float, hammered: bool) -> Window
     sched.latency.reset()
     sched.compute.reset()
     cycles, skipped = sched.cycles, sched.skipped_total
-    counts = {"sent": 0, "errors": 0}
+    counts = [{"sent": 0, "errors": 0} for _ in range(2 if hammered else 0)]
     stop = threading.Event()
     clients = [
-        threading.Thread(target=hammer, args=(daemon.socket_path, counts, stop), name="hammer")
-        for _ in range(2 if hammered else 0)
+        threading.Thread(target=hammer, args=(daemon.socket_path, own, stop), name="hammer")
+        for own in counts
     ]
     steal, wall = steal_seconds(), time.monotonic()
     for client in clients:
@@ -121,7 +122,7 @@ def measure(daemon: Daemon, name: str, seconds: float, hammered: bool) -> Window
         stats["latency"],  # type: ignore[arg-type]
         stats["compute"],  # type: ignore[arg-type]
         steal_seconds() - steal,
-        counts,
+        {key: sum(own[key] for own in counts) for key in ("sent", "errors")},
     )
 
 

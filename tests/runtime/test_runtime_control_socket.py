@@ -212,14 +212,14 @@ def test_hammering_the_socket_leaves_the_loop_running_and_answering(tmp_path: Pa
     to the hypervisor, hammered or not."""
     cycle = FakeCycle(task_cycles=10**9)
     daemon = make_daemon(cycle, runtime_config(tmp_path))
-    counts = {"sent": 0, "errors": 0}
+    counts = [{"sent": 0, "errors": 0} for _ in range(2)]  # one per client: no shared +=
     with DaemonThread(daemon):
         send_request(daemon.socket_path, "start")
         cycles_before = daemon.scheduler.cycles
         clients = [
-            threading.Thread(target=hammer, args=(daemon.socket_path, counts),
+            threading.Thread(target=hammer, args=(daemon.socket_path, own),
                              kwargs={"requests": 300})
-            for _ in range(2)
+            for own in counts
         ]  # fmt: skip
         for client in clients:
             client.start()
@@ -227,7 +227,7 @@ def test_hammering_the_socket_leaves_the_loop_running_and_answering(tmp_path: Pa
             client.join(120.0)
         assert wait_for(lambda: daemon.scheduler.cycles > cycles_before + 10, 5.0)
         status = send_request(daemon.socket_path, "status")
-    assert counts == {"sent": 600, "errors": 0}
+    assert counts == [{"sent": 300, "errors": 0}] * 2
     assert status["ok"] and status["state"] == "RUNNING"
     assert {name for name, _ in cycle.commands} <= {"start", "tare"}
     assert ("tare", {}) in cycle.commands  # the valid requests among the garbage were applied

@@ -99,6 +99,8 @@ def format_text(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# A single task that starts within this of the log's start is what the run-wide table shows.
+TASK_AT_LOG_START_S = 0.05
 # (heading, key, width, format) of the per-task table's metric columns
 TASK_COLUMNS = (
     ("impact s", "impact_time_s", 9, ".3f"),
@@ -113,7 +115,7 @@ TASK_COLUMNS = (
 def format_tasks(tasks: list[dict[str, Any]]) -> list[str]:
     """One line per task, when the run-wide table does not already say it all: several tasks,
     or one that started after the log did (the run-wide times count from the log's start)."""
-    if not tasks or (len(tasks) == 1 and tasks[0]["start_t"] <= 0.05):
+    if not tasks or (len(tasks) == 1 and tasks[0]["start_t"] <= TASK_AT_LOG_START_S):
         return []
     heading = f"    {'#':>3} {'start s':>9}  {'last phase':<22}" + "".join(
         f" {title:>{width}}" for title, _key, width, _fmt in TASK_COLUMNS
