@@ -207,15 +207,16 @@ def test_wait_for_room_holds_an_offline_producer_until_the_writer_drains(run_dir
     rec.cycle_index, rec.log_time_ns = 0, 1_000_000_000
     assert recorder.record(rec)
     assert files[0].entered.wait(30.0), "the writer never reached the disk"
-    # the writer has taken cycle 0 and hangs in write(): the next capacity cycles fill the queue
-    for k in range(1, recorder.queue_capacity + 1):
+    # the writer has taken cycle 0 and hangs in write(); cycle 0 keeps its slot until the file
+    # holds it durably, so the next capacity - 1 cycles fill the queue
+    for k in range(1, recorder.queue_capacity):
         assert recorder.wait_for_room(timeout_s=0.0)
         rec.cycle_index, rec.log_time_ns = k, 1_000_000_000 + k * 8_333_333
         assert recorder.record(rec)
     assert not recorder.wait_for_room(timeout_s=0.0)
     files[0].release()
     assert recorder.wait_for_room(timeout_s=30.0)
-    last = recorder.queue_capacity + 1
+    last = recorder.queue_capacity
     rec.cycle_index, rec.log_time_ns = last, 1_000_000_000 + last * 8_333_333
     assert recorder.record(rec)
     recorder.close()

@@ -1,13 +1,13 @@
-"""The MCAP flight recorder: a preallocated ring the loop copies each cycle into, and a writer
-thread.
+"""The MCAP flight recorder's loop side: a shared-memory ring the loop copies each cycle into.
 
 Loop thread (real-time): :meth:`Recorder.record` copies the record's two flat buffers into a ring
 slot and snapshots its scalars in one ``attrgetter`` call, a few microseconds; :meth:`Recorder.log`
-appends an event to a deque. Neither blocks, allocates much, touches the disk or raises. When the
+copies an event into the ring's event bytes. Neither blocks, touches the disk or raises. When the
 ring is full the cycle is dropped and counted; the next cycle that fits carries the count, and the
-writer turns it into a gap record. Writer thread: every ~20 ms it takes all filled slots, encodes
-and writes them, closes a chunk (zstd) at least every ``flush_interval_s`` and fsyncs, rotates
-files, and survives disk errors (see ``record.writer``).
+writer turns it into a gap record. The writer half (``record.writer_side``), on its own thread or
+in another process: every ~20 ms it takes all filled slots, encodes and writes them, closes a
+chunk (zstd) at least every ``flush_interval_s`` and fsyncs, rotates files, and survives disk
+errors (see ``record.writer``).
 """
 
 from __future__ import annotations
@@ -17,36 +17,45 @@ import operator
 import platform
 import threading
 import time
-from collections import deque
 from collections.abc import Callable, Mapping
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import mcap
-import numpy as np
 import structlog
 
 from irb6_hil import __version__
 from irb6_hil.errors import ConfigError, Irb6Error
-from irb6_hil.record.codec import json_schema
 from irb6_hil.record.config import RecordConfig
 from irb6_hil.record.cycle_record import SCALAR_ATTRS, CycleRecord, RecordLayout
-from irb6_hil.record.live import LOOPBACK, LiveFeed, LiveViewError
 from irb6_hil.record.mcap_file import FileHeader, Opener, open_binary
-from irb6_hil.record.signals import (
-    CHANNELS,
-    LOG_ERROR,
-    LOG_INFO,
-    LOG_WARNING,
-    META_CLOCK_OFFSET,
-    META_FLUSH,
+from irb6_hil.record.ring import (
+    CLOSED,
+    EV_DROPPED,
+    FINAL_LOST,
+    HEAD,
+    LOSS,
+    QUEUE_LOST,
+    RECORD_ERRORS,
+    RELEASED,
+    W_CYCLES_LOST,
+    W_CYCLES_WRITTEN,
+    W_ERRORS,
+    W_EVENTS_LOST,
+    W_EVENTS_WRITTEN,
+    W_FILE_OPEN,
+    W_LIVE_DROPPED,
+    W_LIVE_PORT,
+    W_LIVE_SENT,
+    W_STATE,
+    WRITER_RUNNING,
+    RecordRing,
 )
-from irb6_hil.record.writer import BatchWriter, Event
+from irb6_hil.record.signals import LOG_ERROR, LOG_INFO, LOG_WARNING, META_CLOCK_OFFSET, META_FLUSH
+from irb6_hil.record.writer_side import WriterJob, WriterSide
 
 MIN_QUEUE_S = 10.0
-EVENT_QUEUE = 10_000
-_POLL_S = 0.02
 
 
 class RecorderError(Irb6Error):
@@ -85,12 +94,27 @@ def claim_run_directory(config: RecordConfig, now: datetime | None = None) -> Pa
     raise FileExistsError(f"{MAX_RUNS_PER_SECOND} runs already started in {path.name}")
 
 
+class WriterHost(Protocol):
+    """Runs a recorder's writer half somewhere else (the daemon's control-plane process)."""
+
+    def start_writer(self, job: WriterJob, ring: RecordRing) -> None:
+        """Hand the job and the ring over; return once the first file is open (or raise
+        RecorderError saying why not)."""
+
+    def writer_alive(self) -> bool:
+        """False once the writer is known to be gone (its process died)."""
+
+
 class Recorder:
     """Records every cycle to numbered MCAP files. Construct and :meth:`open` at start-up.
 
     ``record``, ``log*``, ``loss_trip_requested`` are for the loop thread; ``stats`` may be called
     from any thread; ``open`` and ``close`` block and belong to start-up and shutdown;
     ``wait_for_room`` blocks too: for producers faster than real time, never the daemon's loop.
+
+    The queue is a :class:`~irb6_hil.record.ring.RecordRing` in shared memory. Its writer half
+    (:class:`~irb6_hil.record.writer_side.WriterSide`) runs on a thread of this process, or, given
+    a ``writer_host``, wherever that host puts it (the daemon: its control-plane process).
 
     Records and events carry times on ``loop_clock_ns``, the clock of the loop's deadlines (the
     daemon's: CLOCK_MONOTONIC). ``open`` takes CLOCK_REALTIME minus that clock once, and every log
@@ -112,6 +136,7 @@ class Recorder:
         opener: Opener = open_binary,
         clock: Callable[[], float] = time.monotonic,
         loop_clock_ns: Callable[[], int] = time.monotonic_ns,
+        writer_host: WriterHost | None = None,
     ) -> None:
         if config.queue_cycles < MIN_QUEUE_S * rate_hz:
             raise ConfigError(
@@ -129,43 +154,31 @@ class Recorder:
         self._opener = opener
         self._clock = clock
         self._loop_clock_ns = loop_clock_ns
+        self._host = writer_host
         self.log_time_offset_ns = 0  # set by open()
         self._stop_on_loss = config.on_loss == "stop"
-        float_slices, int_slices = self.layout.array_slices()
-        n_float = max((s.stop for s in float_slices.values()), default=0)
-        n_int = max((s.stop for s in int_slices.values()), default=0)
         self._capacity = config.queue_cycles
-        # written (not just calloc'ed) now, so that no page fault (or huge-page zeroing, which takes
-        # milliseconds) ever happens inside record()
-        self._ring_f = np.empty((self._capacity, n_float))
-        self._ring_f.fill(0.0)
-        self._ring_i = np.empty((self._capacity, n_int), dtype=np.int64)
-        self._ring_i.fill(0)
-        self._ring_meta: list[tuple[Any, ...]] = [((), 0)] * self._capacity
+        self._ring = RecordRing.create(self.layout, self._capacity)
+        self._header = self._ring.header
         self._snapshot = operator.attrgetter(*SCALAR_ATTRS)
-        self._head = 0  # written by the loop thread only
-        self._tail = 0  # written by the writer thread only
-        self._events: deque[Event] = deque()
+        self._no_loss = (0, 0, 0, 0)
         self._lost_run = 0
         self._lost_first: tuple[int, int] = (0, 0)
         self._lost_last = 0
-        self._cycles_lost_queue = 0
-        self._record_errors = 0
-        self._events_dropped = 0
+        self._loss_local = False  # a full queue with on_loss: stop
+        self._loss_seen = 0  # the ring's loss count when last cleared
         self._last_log_time = 0
         self._last_record: CycleRecord | None = None
-        self._unbound_reported = False
-        self._writer: BatchWriter | None = None
-        self._live: LiveFeed | None = None
+        self._unbound_error: str | None = None
+        self._side: WriterSide | None = None
         self._thread: threading.Thread | None = None
         self._stopping = threading.Event()
-        # Notified by the writer thread after each drain. Only wait_for_room takes it, so the loop
+        # Notified by the writer thread after each pass. Only wait_for_room takes it, so the loop
         # thread's record() stays lock-free.
         self._room = threading.Condition()
         self._open = False
         self._closed = False
         self._log = structlog.get_logger("irb6_hil.record")
-        self.loss_trip_requested = False
 
     # -- start-up and shutdown -------------------------------------------------------------------
 
@@ -174,7 +187,7 @@ class Recorder:
         return CycleRecord.allocate(self.layout)
 
     def open(self) -> None:
-        """Create the run directory, open the first file and start the writer thread."""
+        """Create the run directory, open the first file and start the writer half."""
         if self._open:
             return
         # One offset for the whole run: log times are wall-clock at each deadline, and steps
@@ -196,43 +209,25 @@ class Recorder:
             config_file_bytes=config_bytes,
             library=f"irb6-hil {__version__}; mcap {mcap.__version__}",
         )
-        self._live = self._start_live()
-        writer = BatchWriter(
-            config=self.config,
-            layout=self.layout,
-            run_dir=self.run_dir,
-            header=header,
-            opener=self._opener,
-            clock=self._clock,
-            on_loss=self._request_loss_trip,
-            log_time_offset_ns=self.log_time_offset_ns,
-            live=self._live,
-        )
-        if not writer.open_next():
+        job = WriterJob(self.config, self.layout, self.run_dir, header, self.log_time_offset_ns)
+        if self._host is not None:
+            self._host.start_writer(job, self._ring)
+            self._open = True
+            return
+        side = WriterSide(job, self._ring, opener=self._opener, clock=self._clock,
+                          after_pass=self._notify_room, periodic=self._check_record)  # fmt: skip
+        if not side.open():
+            if side.live is not None:
+                side.live.close()
             raise RecorderError(
-                f"{self.run_dir}: cannot open the first log file: {writer.last_error}"
+                f"{self.run_dir}: cannot open the first log file: {side.writer.last_error}"
             )
-        self._writer = writer
-        self._thread = threading.Thread(target=self._run, name="irb6-recorder", daemon=True)
+        self._side = side
+        self._thread = threading.Thread(
+            target=side.run, args=(self._stopping,), name="irb6-recorder", daemon=True
+        )
         self._open = True
         self._thread.start()
-
-    def _start_live(self) -> LiveFeed | None:
-        """The live view's server process, when configured; never a reason not to record."""
-        if not self.config.live.enabled:
-            return None
-        schemas = {c.topic: json_schema(c, self.layout).decode() for c in CHANNELS}
-        feed = LiveFeed(self.config.live, schemas)
-        try:
-            feed.spawn()
-        except (OSError, LiveViewError) as err:
-            self._log.error("record.live_failed", error=str(err))
-            return None
-        self._log.info(
-            "record.live", url=f"ws://{LOOPBACK}:{self.config.live.port}",
-            rate_hz=self.config.live.rate_hz,
-        )  # fmt: skip
-        return feed
 
     def _metadata(self) -> dict[str, str]:
         meta = {
@@ -252,16 +247,39 @@ class Recorder:
         return meta
 
     def close(self, timeout_s: float = 30.0) -> None:
-        """Write what is queued, finish the file, stop the thread. May be called twice."""
+        """Write what is queued, finish the file, stop the writer. May be called twice."""
         if self._closed or not self._open:
             self._closed = True
             return
         self._closed = True
+        self._check_record()
+        h = self._header
+        if self._lost_run:  # the queue was still full when the loop stopped recording
+            first_cycle, first_time = self._lost_first
+            h[FINAL_LOST : FINAL_LOST + 4] = (self._lost_run, first_cycle, first_time,
+                                              self._lost_last)  # fmt: skip
+            self._lost_run = 0
+        h[CLOSED] = 1
         self._stopping.set()
-        assert self._thread is not None
-        self._thread.join(timeout_s)
-        if self._thread.is_alive():
-            self._log.error("recorder_close_timeout", timeout_s=timeout_s)
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                self._log.error("recorder_close_timeout", timeout_s=timeout_s)
+            return
+        self._await_remote_writer(timeout_s)
+
+    def _await_remote_writer(self, timeout_s: float) -> None:
+        """Wait for the writer elsewhere to finish the file (shutdown: a short sleep loop)."""
+        deadline = time.monotonic() + timeout_s
+        host = self._host
+        while int(self._header[W_STATE]) == WRITER_RUNNING:
+            if host is not None and not host.writer_alive():
+                self._log.error("recorder_writer_gone", queued=self.queue_depth)
+                return
+            if time.monotonic() >= deadline:
+                self._log.error("recorder_close_timeout", timeout_s=timeout_s)
+                return
+            time.sleep(0.01)
 
     def __enter__(self) -> Recorder:
         self.open()
@@ -269,6 +287,11 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    @property
+    def ring(self) -> RecordRing:
+        """The shared queue (for a writer host, and for tests)."""
+        return self._ring
 
     # -- loop thread -----------------------------------------------------------------------------
 
@@ -279,35 +302,48 @@ class Recorder:
         """
         if self._closed or not self._open:
             return False
-        head = self._head
-        if head - self._tail >= self._capacity:
+        ring = self._ring
+        if ring.free_slots() <= 0:
             if self._lost_run == 0:
                 self._lost_first = (rec.cycle_index, rec.log_time_ns)
             self._lost_run += 1
             self._lost_last = rec.cycle_index
-            self._cycles_lost_queue += 1
+            self._header[QUEUE_LOST] += 1
             if self._stop_on_loss:
-                self.loss_trip_requested = True
-            return False
-        slot = head % self._capacity
-        try:
-            self._ring_f[slot] = rec.floats
-            self._ring_i[slot] = rec.ints
-        except ValueError:  # a record of another layout: count it, never raise into the loop
-            self._record_errors += 1
+                self._loss_local = True
             return False
         lost = self._lost_run
-        if lost:
-            first_cycle, first_time = self._lost_first
-            self._ring_meta[slot] = (self._snapshot(rec), lost, first_cycle, first_time,
-                                     self._lost_last)  # fmt: skip
-            self._lost_run = 0
-        else:
-            self._ring_meta[slot] = (self._snapshot(rec), 0)
+        try:
+            if lost:
+                first_cycle, first_time = self._lost_first
+                ring.put(rec, self._snapshot(rec), (lost, first_cycle, first_time, self._lost_last))
+            else:
+                ring.put(rec, self._snapshot(rec), self._no_loss)
+        except ValueError:  # a record of another layout: count it, never raise into the loop
+            self._header[RECORD_ERRORS] += 1
+            return False
+        self._lost_run = 0
         self._last_log_time = rec.log_time_ns
         self._last_record = rec
-        self._head = head + 1
         return True
+
+    @property
+    def loss_trip_requested(self) -> bool:
+        """True when cycles were lost and record.on_loss is 'stop' (until ``clear_loss_trip``)."""
+        if not self._stop_on_loss:
+            return False
+        return self._loss_local or int(self._header[LOSS]) != self._loss_seen
+
+    def clear_loss_trip(self) -> None:
+        """Forget a loss after the supervisor handled it (reset)."""
+        self._loss_local = False
+        self._loss_seen = int(self._header[LOSS])
+
+    def writer_lost(self) -> None:
+        """The writer half died (its process was killed): with record.on_loss 'stop' this is a
+        loss too, until a new writer has taken over and the supervisor is reset."""
+        if self._stop_on_loss:
+            self._loss_local = True
 
     def wait_for_room(self, timeout_s: float = 60.0) -> bool:
         """Block until the queue can take one more cycle; False after ``timeout_s`` or if closed.
@@ -319,11 +355,15 @@ class Recorder:
         """
 
         def room() -> bool:
-            return self._closed or self._head - self._tail < self._capacity
+            return self._closed or self._ring.free_slots() > 0
 
         with self._room:
             self._room.wait_for(room, timeout_s)
-        return not self._closed and self._head - self._tail < self._capacity
+        return not self._closed and self._ring.free_slots() > 0
+
+    def _notify_room(self) -> None:
+        with self._room:
+            self._room.notify_all()
 
     def log(
         self,
@@ -335,12 +375,10 @@ class Recorder:
         file: str = "",
         line: int = 0,
     ) -> None:
-        """Queue a foxglove.Log event (level 1 debug .. 5 fatal). Real-time: a deque append."""
-        if len(self._events) >= EVENT_QUEUE:
-            self._events_dropped += 1
-            return
+        """Queue a foxglove.Log event (level 1 debug .. 5 fatal). Real-time: a copy into the
+        ring's event bytes; a full ring or an over-long event is counted as lost."""
         when = self._last_log_time if log_time_ns is None else log_time_ns
-        self._events.append((when, level, message, name, file, line))
+        self._ring.put_event((when, level, message, name, file, line))
 
     def log_trip(
         self, reason: str, category: int, message: str, log_time_ns: int | None = None
@@ -375,20 +413,12 @@ class Recorder:
         self.log(LOG_WARNING if refused else LOG_INFO, text, name="command",
                  log_time_ns=log_time_ns)  # fmt: skip
 
-    def _request_loss_trip(self) -> None:
-        if self._stop_on_loss:
-            self.loss_trip_requested = True
-
-    def clear_loss_trip(self) -> None:
-        """Forget a loss after the supervisor handled it (reset)."""
-        self.loss_trip_requested = False
-
     # -- status ----------------------------------------------------------------------------------
 
     @property
     def queue_depth(self) -> int:
-        """Cycles queued and not yet taken by the writer thread (any thread may read it)."""
-        return self._head - self._tail
+        """Cycles queued and not yet settled by the writer (any thread may read it)."""
+        return int(self._header[HEAD] - self._header[RELEASED])
 
     @property
     def queue_capacity(self) -> int:
@@ -398,102 +428,47 @@ class Recorder:
     @property
     def files(self) -> list[Path]:
         """The files written so far, in order."""
-        return list(self._writer.files) if self._writer else []
+        prefix = self.config.file_prefix
+        return [self.run_dir / f"{prefix}-{i:04d}.mcap" for i in self._ring.file_indices()]
 
     def stats(self) -> dict[str, Any]:
         """Counters as plain JSON values."""
-        w = self._writer
-        written = w.cycles_written if w else 0
-        lost_write = w.cycles_lost if w else 0
+        h = self._header
+        lost_queue = int(h[QUEUE_LOST])
+        lost_write = int(h[W_CYCLES_LOST])
+        unbound = self._unbound_error is not None
+        last_error = self._unbound_error if unbound else self._ring.last_error()
         return {
-            "cycles_queued": self._head,
-            "cycles_written": written,
-            "cycles_lost": self._cycles_lost_queue + lost_write,
-            "cycles_lost_queue_full": self._cycles_lost_queue,
+            "cycles_queued": int(h[HEAD]),
+            "cycles_written": int(h[W_CYCLES_WRITTEN]),
+            "cycles_lost": lost_queue + lost_write,
+            "cycles_lost_queue_full": lost_queue,
             "cycles_lost_write_error": lost_write,
-            "queue_depth": self._head - self._tail,
+            "queue_depth": self.queue_depth,
             "queue_capacity": self._capacity,
-            "errors": (w.errors if w else 0) + self._record_errors,
-            "last_error": w.last_error if w else None,
-            "events_written": w.events_written if w else 0,
-            "events_lost": (w.events_lost if w else 0) + self._events_dropped,
+            "errors": int(h[W_ERRORS]) + int(h[RECORD_ERRORS]) + int(unbound),
+            "last_error": last_error,
+            "events_written": int(h[W_EVENTS_WRITTEN]),
+            "events_lost": int(h[W_EVENTS_LOST]) + int(h[EV_DROPPED]),
             "files": [str(p) for p in self.files],
-            "file_open": bool(w and w.file is not None),
+            "file_open": bool(h[W_FILE_OPEN]),
             "live": self._live_stats(),
         }
 
     def _live_stats(self) -> dict[str, Any] | None:
-        live = self._live
-        if live is None:
+        h = self._header
+        if not h[W_LIVE_PORT]:
             return None
-        return {"port": live.port, "sent": live.sent, "dropped": live.dropped}
-
-    # -- writer thread ---------------------------------------------------------------------------
-
-    def _run(self) -> None:
-        writer = self._writer
-        assert writer is not None
-        checked_at = self._clock()
-        while True:
-            stopping = self._stopping.wait(_POLL_S)
-            try:
-                self._drain(writer)
-                writer.tick()
-                if self._clock() - checked_at >= 1.0:
-                    checked_at = self._clock()
-                    self._check_record()
-            except Exception as err:  # the writer thread must never die silently
-                writer.errors += 1
-                writer.last_error = f"internal: {err!r}"
-                self._log.exception("recorder_internal_error")
-            if stopping and self._head == self._tail and not self._events:
-                break
-        try:
-            self._check_record()
-            if self._lost_run:  # the queue was still full when the loop stopped recording
-                first_cycle, first_time = self._lost_first
-                self._log.warning(
-                    "recorder_queue_full", lost=self._lost_run, capacity=self._capacity
-                )
-                writer.queue_loss(self._lost_run, first_cycle, self._lost_last, first_time)
-                self._lost_run = 0
-            writer.finish()
-        except Exception as err:  # the writer thread must never die silently
-            writer.errors += 1
-            writer.last_error = f"internal: {err!r}"
-            self._log.exception("recorder_internal_error")
-        if self._live is not None:
-            self._live.close()
-        self._log.info("recorder_closed", **{k: v for k, v in self.stats().items() if k != "files"})
-        with self._room:  # nothing will drain any more: wake a waiter now, not at its timeout
-            self._room.notify_all()
-
-    def _drain(self, writer: BatchWriter) -> None:
-        head, tail = self._head, self._tail
-        events: list[Event] = []
-        while self._events:
-            events.append(self._events.popleft())
-        if head == tail and not events:
-            return
-        index = np.arange(tail, head) % self._capacity
-        floats = self._ring_f[index]
-        ints = self._ring_i[index]
-        metas = [self._ring_meta[i] for i in index.tolist()]
-        self._tail = head  # the slots are free again
-        with self._room:
-            self._room.notify_all()
-        lost_queue = sum(m[1] for m in metas)
-        if lost_queue:
-            self._log.warning("recorder_queue_full", lost=lost_queue, capacity=self._capacity)
-        writer.write_batch(floats, ints, metas, events)
+        return {"port": int(h[W_LIVE_PORT]), "sent": int(h[W_LIVE_SENT]),
+                "dropped": int(h[W_LIVE_DROPPED])}  # fmt: skip
 
     def _check_record(self) -> None:
+        """Arrays assigned instead of filled record stale values: report it once (not per
+        cycle: the writer thread calls this about once a second, and close once)."""
         rec = self._last_record
-        if rec is None:
+        if rec is None or self._unbound_error is not None:
             return
         bad = rec.unbound_arrays()
-        if bad and self._writer is not None and not self._unbound_reported:
-            self._unbound_reported = True
-            self._writer.errors += 1
-            self._writer.last_error = f"CycleRecord arrays reassigned, not filled: {', '.join(bad)}"
+        if bad:
+            self._unbound_error = f"CycleRecord arrays reassigned, not filled: {', '.join(bad)}"
             self._log.error("recorder_record_unbound", fields=bad)

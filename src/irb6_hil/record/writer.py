@@ -91,6 +91,7 @@ class BatchWriter:
         on_loss: Callable[[], None],
         log_time_offset_ns: int = 0,
         live: LiveFeed | None = None,
+        first_index: int = 1,
     ) -> None:
         self._config = config
         self._live = live  # the live view, fed what is written (thinned out by the feed)
@@ -106,7 +107,7 @@ class BatchWriter:
         self._log = structlog.get_logger("irb6_hil.record").bind(run_dir=str(run_dir))
         self.file: LogFile | None = None
         self.files: list[Path] = []
-        self._next_index = 1
+        self._next_index = first_index
         self._retry_at = 0.0
         self._unflushed = _Span()
         self._pending_gaps: list[Gap] = []
@@ -119,6 +120,10 @@ class BatchWriter:
         self.cycles_lost = 0
         self.events_written = 0
         self.events_lost = 0
+        # Events and rows are settled once flushed to the file or counted lost: the ring
+        # frees their space only then (record.ring)
+        self.events_settled = 0
+        self._events_unflushed = 0
         self.errors = 0
         self.last_error: str | None = None
 
@@ -173,6 +178,8 @@ class BatchWriter:
             self.file = None
         span = self._unflushed
         self._unflushed = _Span()
+        self.events_lost += self._events_unflushed  # they were in the abandoned chunk
+        self._settle_events()
         self._pending_gaps.extend(self._gaps_in_chunk)
         self._gaps_in_chunk = []
         if span.count:
@@ -215,6 +222,15 @@ class BatchWriter:
                 self._write_gap(gap)
         except OSError as err:
             self._fail(err)
+
+    @property
+    def rows_settled(self) -> int:
+        """Cycles given to this writer that are in a flushed chunk or counted lost."""
+        return self.cycles_written + self.cycles_lost
+
+    def _settle_events(self) -> None:
+        self.events_settled += self._events_unflushed
+        self._events_unflushed = 0
 
     def _lose(self, cycle: int, log_time_ns: int) -> None:
         self.cycles_lost += 1
@@ -261,6 +277,7 @@ class BatchWriter:
         if self.file is None or encoded is None:
             self._lose(cycle, t)
             return
+        added = False
         try:
             file = self.file
             if (
@@ -281,10 +298,13 @@ class BatchWriter:
             if self._live is not None:
                 self._feed_live(t, encoded, r)
             self._unflushed.add(cycle, t)
+            added = True
             if t - self._unflushed.first_log_time_ns >= self._flush_span_ns:
                 self.flush()
         except OSError as err:
             self._fail(err)
+            if not added:  # failed part-way through this cycle's messages
+                self._lose(cycle, t)
 
     def _feed_live(self, log_time_ns: int, encoded: list[list[bytes]], row: int) -> None:
         """Hand this cycle's messages to the live view; a server that failed is logged once."""
@@ -303,6 +323,7 @@ class BatchWriter:
     def _write_event(self, event: Event) -> None:
         if self.file is None:
             self.events_lost += 1
+            self.events_settled += 1
             return
         loop_time, level, message, name, file_name, line = event
         log_time = loop_time + self._offset_ns
@@ -319,8 +340,11 @@ class BatchWriter:
         try:
             self.file.add(self.file.channel_ids[EVENTS], log_time, data, 0)
             self.events_written += 1
+            self._events_unflushed += 1
         except OSError as err:
             self._fail(err)
+            self.events_lost += 1
+            self.events_settled += 1
 
     # -- timer driven ----------------------------------------------------------------------------
 
@@ -336,6 +360,7 @@ class BatchWriter:
             return
         self.cycles_written += self._unflushed.count
         self._unflushed = _Span()
+        self._settle_events()
         self._gaps_in_chunk = []
         if self.file.bytes_at_flush >= self._max_bytes:
             self.rotate()
@@ -365,4 +390,5 @@ class BatchWriter:
         self.file = None
         self.cycles_written += self._unflushed.count
         self._unflushed = _Span()
+        self._settle_events()
         self._gaps_in_chunk = []
