@@ -81,6 +81,8 @@ def _run(args: argparse.Namespace) -> int:
                 duration_s=args.duration,
                 autostart=args.autostart,
                 exit_when_done=args.exit_when_done,
+                log_level=args.log_level,
+                log_format=args.log_format,
             )
             result = Daemon(cycle, config.runtime, options).run()
     finally:

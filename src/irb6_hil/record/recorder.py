@@ -104,6 +104,10 @@ class WriterHost(Protocol):
     def writer_alive(self) -> bool:
         """False once the writer is known to be gone (its process died)."""
 
+    @property
+    def losses(self) -> int:
+        """How many times a writer was lost so far (each one a loss for record.on_loss)."""
+
 
 class Recorder:
     """Records every cycle to numbered MCAP files. Construct and :meth:`open` at start-up.
@@ -167,6 +171,7 @@ class Recorder:
         self._lost_last = 0
         self._loss_local = False  # a full queue with on_loss: stop
         self._loss_seen = 0  # the ring's loss count when last cleared
+        self._host_losses_seen = 0
         self._last_log_time = 0
         self._last_record: CycleRecord | None = None
         self._unbound_error: str | None = None
@@ -332,18 +337,19 @@ class Recorder:
         """True when cycles were lost and record.on_loss is 'stop' (until ``clear_loss_trip``)."""
         if not self._stop_on_loss:
             return False
-        return self._loss_local or int(self._header[LOSS]) != self._loss_seen
+        host = self._host
+        return (
+            self._loss_local
+            or int(self._header[LOSS]) != self._loss_seen
+            or (host is not None and host.losses != self._host_losses_seen)
+        )
 
     def clear_loss_trip(self) -> None:
         """Forget a loss after the supervisor handled it (reset)."""
         self._loss_local = False
         self._loss_seen = int(self._header[LOSS])
-
-    def writer_lost(self) -> None:
-        """The writer half died (its process was killed): with record.on_loss 'stop' this is a
-        loss too, until a new writer has taken over and the supervisor is reset."""
-        if self._stop_on_loss:
-            self._loss_local = True
+        if self._host is not None:
+            self._host_losses_seen = self._host.losses
 
     def wait_for_room(self, timeout_s: float = 60.0) -> bool:
         """Block until the queue can take one more cycle; False after ``timeout_s`` or if closed.

@@ -192,8 +192,24 @@ class RuntimeConfig(Section):
     )
     on_control_plane_loss: Literal["stop", "continue"] = Field(
         default="stop",
-        description="when the control-socket thread has died: 'stop' = a category 2 stop; "
-        "'continue' = keep running; either way the systemd watchdog is no longer fed",
+        description="when the control plane (the control socket, and with control_plane "
+        "'process' the log writer) has died or stopped answering: 'stop' = a category 2 stop; "
+        "'continue' = keep running; either way the systemd watchdog is not fed until a new "
+        "control plane serves",
+    )
+    control_plane: Literal["process", "thread"] = Field(
+        default="process",
+        description="where the control socket, task checking and the log writer run: 'process' "
+        "= a process of their own, so nothing they do can hold the loop's interpreter lock; "
+        "'thread' = threads of the loop's process (embedding, tests)",
+    )
+    control_plane_timeout_s: float = Field(
+        default=5.0,
+        gt=0.0,
+        le=60.0,
+        description="with control_plane 'process': a control-plane process silent this long "
+        "(it sends a heartbeat every 0.1 s) is lost: killed, replaced, and reacted to per "
+        "on_control_plane_loss",
     )
 
     @model_validator(mode="after")

@@ -39,6 +39,7 @@ from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import ControlInputError, DriverError, SafetyTrip
 from irb6_hil.jit import JIT_AVAILABLE, UNAVAILABLE_REASON
 from irb6_hil.record import CycleRecord, Recorder
+from irb6_hil.record.recorder import WriterHost
 from irb6_hil.record.replay_inputs import InputResiduals
 from irb6_hil.robot.position_loop import PositionLoop
 from irb6_hil.runtime.cycle_api import SlotInfo
@@ -140,6 +141,9 @@ class DataPathCycle(OperatorCommands, CycleStatus, CycleRecording):
         self._simulated_time = False
         self._zero_setpoints = np.zeros(0)  # sized by open(): what a stop sends
         self.recorder: Recorder | None = None
+        # Where the recorder's writer half runs: None = a thread here; the daemon puts its
+        # control-plane process here (record.recorder.WriterHost)
+        self.writer_host: WriterHost | None = None
         self._rec: CycleRecord | None = None
         self._time_s = 0.0
         self._task_time_s = 0.0

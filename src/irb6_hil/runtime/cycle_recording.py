@@ -38,6 +38,7 @@ class CycleRecording(CycleState):
             config_file=self.config_path,
             run_metadata={"software_version": __version__},
             loop_clock_ns=self.loop_clock_ns,
+            writer_host=self.writer_host,
         )
         self.recorder.open()
         self._rec = self.recorder.new_record()

@@ -18,6 +18,7 @@ from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController
 from irb6_hil.drivers.registry import Drivers
 from irb6_hil.record import CycleRecord, Recorder
+from irb6_hil.record.recorder import WriterHost
 from irb6_hil.record.replay_inputs import InputResiduals
 from irb6_hil.runtime.task_metrics import TaskMetricsTrace
 from irb6_hil.safety import SafetyContext, Supervisor, SupervisorState
@@ -35,6 +36,7 @@ class CycleState:
     config_path: Path | None
     drivers: Drivers | None
     recorder: Recorder | None
+    writer_host: WriterHost | None
     loop_clock_ns: Callable[[], int]
     supervisor: Supervisor
     pipeline: LimitPipeline

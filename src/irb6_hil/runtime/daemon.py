@@ -36,6 +36,8 @@ from irb6_hil.runtime.config import RuntimeConfig
 from irb6_hil.runtime.control_socket import ControlSocketServer
 from irb6_hil.runtime.cycle_api import ControlCycle, SlotInfo
 from irb6_hil.runtime.loop_notifier import LoopNotifier, status_text
+from irb6_hil.runtime.plane_link import PlaneLink
+from irb6_hil.runtime.plane_supervisor import PlaneSupervisor
 from irb6_hil.runtime.realtime import (
     HeapTrimmer,
     RealtimeReport,
@@ -62,6 +64,8 @@ class DaemonOptions:
     autostart: bool = False  # send "start" right after the first cycle
     exit_when_done: bool = False  # begin a controlled stop once cycle.task_done()
     control_socket: bool = True  # serve the control socket (tests may run without)
+    log_level: str = "info"  # for the control-plane process's own log lines
+    log_format: str = "auto"
 
 
 @dataclass(slots=True)
@@ -99,6 +103,8 @@ class Daemon:
         self.scheduler = FixedRateScheduler(config.period_ns, self._clock)
         self.commands = CommandQueue(config.control_socket.max_queued_commands)
         self._server: ControlSocketServer | None = None
+        self._link: PlaneLink | None = None  # runtime.control_plane 'process'
+        self._plane: PlaneSupervisor | None = None
         self._stop_reason: str | None = None  # set from any thread; the loop acts on it
         self._ready = threading.Event()
         self._before_first_snapshot: dict[str, Any] = {"state": "STARTING"}
@@ -142,12 +148,21 @@ class Daemon:
             pid=os.getpid(),
             realtime=self._realtime.as_dict(),
             watchdog_pings=self._loop_notifier.watchdog_sent if self._loop_notifier else 0,
-            commands_applied=self.commands.applied,
+            commands_applied=self.commands.applied + (self._link.applied if self._link else 0),
+            control_plane=self._control_plane_status(),
             heap_trims=self._trimmer.trims,
             heap_trim_longest_ms=round(self._trimmer.longest_s * 1e3, 3),
         )
         reply["runtime"] = runtime
         return reply
+
+    def _control_plane_status(self) -> dict[str, Any]:
+        link, plane = self._link, self._plane
+        if link is None or plane is None:
+            return {"mode": "thread" if self._server is not None else "none"}
+        return {"mode": "process", "pid": plane.pid, "starts": plane.starts,
+                "lost": link.lost, "losses": link.losses, "expired_commands": link.expired,
+                "status_dropped": link.status_dropped}  # fmt: skip
 
     # -- the caller's thread -----------------------------------------------------------------
 
@@ -156,22 +171,41 @@ class Daemon:
         restore = self._install_signal_handlers()
         try:
             if self._options.control_socket:
-                self._server = ControlSocketServer(self._config, self.status, self.commands)
-                self._server.start()  # created here, not by the loop thread: no SCHED_FIFO
+                self._start_control_plane()  # here, not on the loop thread: no SCHED_FIFO
             loop = threading.Thread(target=self._loop_main, name="irb6-loop")
             loop.start()
             while loop.is_alive():
                 # a signal sent to the process is delivered to this (waiting) thread and
-                # interrupts the wait at once; the timeout only bounds the odd other case
-                loop.join(1.0)
+                # interrupts the wait at once; the timeout bounds how soon a lost control
+                # plane is replaced
+                loop.join(0.1 if self._plane is not None else 1.0)
+                if self._plane is not None:
+                    self._plane.watch()
                 self._trimmer.maybe_trim()  # this idle thread may wait on malloc's locks
         finally:
             if self._server is not None:
                 self._server.stop()
+            if self._link is not None and self._plane is not None:
+                self._link.close()  # the loop has ended: the plane finishes and exits
+                self._plane.stop()
+                self._link.dispose()
             self.commands.close()
             restore()
         self._notifier.close()
         return self._result
+
+    def _start_control_plane(self) -> None:
+        if self._config.control_plane == "thread":
+            self._server = ControlSocketServer(self._config, self.status, self.commands)
+            self._server.start()
+            return
+        self._link = PlaneLink(self._config, self._clock.now_ns)
+        self._plane = PlaneSupervisor(self._config, self._link,
+                                      log_level=self._options.log_level,
+                                      log_format=self._options.log_format)  # fmt: skip
+        self._plane.start()
+        if hasattr(self._cycle, "writer_host"):  # its recorder's writer runs in the plane too
+            self._cycle.writer_host = self._link
 
     def _install_signal_handlers(self) -> Any:
         if threading.current_thread() is not threading.main_thread():
@@ -278,12 +312,20 @@ class Daemon:
                 self._overrun_log.poll()
             if not self._ready.is_set():
                 self._first_cycle_done()
-            commands.drain(self._apply_command, per_cycle)
-            if self._server is not None and self._server.dead and not notify.control_plane_lost:
-                self._on_control_plane_lost(notify)
+            link = self._link
+            if link is not None:
+                link.poll(self._apply_command, per_cycle)
+                self._watch_plane(link, notify)
+            else:
+                commands.drain(self._apply_command, per_cycle)
+                if self._server is not None and self._server.dead and not notify.control_plane_lost:
+                    self._on_control_plane_lost(notify, "the control socket thread ended")
             snapshot = cycle.snapshot()
             self._published = snapshot
-            commands.release()  # replies after the status that shows their effect
+            if link is not None:
+                link.publish(self.status)  # then the replies: after the status showing them
+            else:
+                commands.release()  # replies after the status that shows their effect
             notify.after_cycle(slot, snapshot)
             if ending.reached(slot, snapshot):
                 break
@@ -314,16 +356,28 @@ class Daemon:
                 self._result.exit_code = 1
                 self.request_stop("autostart-refused")
 
-    def _on_control_plane_lost(self, notify: LoopNotifier) -> None:
-        """The control-socket thread has ended: nobody can stop or steer the robot through it.
-        The watchdog is no longer fed (systemd restarts the daemon, which comes up IDLE); with
-        on_control_plane_loss 'stop' the motion ends now in a category 2 stop."""
+    def _watch_plane(self, link: PlaneLink, notify: LoopNotifier) -> None:
+        """React to the control-plane process's loss once, and to a new one serving."""
+        if link.lost is not None and not notify.control_plane_lost:
+            self._on_control_plane_lost(notify, link.lost)
+        elif link.lost is None and notify.control_plane_lost:
+            notify.control_plane_lost = False  # a new plane serves: the watchdog is fed again
+            _log.warning("daemon.control_plane_restored", state=self._cycle.state)
+            self._notifier.status(status_text((self._cycle.state, None)))
+
+    def _on_control_plane_lost(self, notify: LoopNotifier, reason: str) -> None:
+        """The control plane is gone: nobody can stop or steer the robot through the socket,
+        and with control_plane 'process' the log writer went with it. The watchdog is not fed
+        until a new control plane serves (in thread mode, never: systemd restarts the daemon,
+        which comes up IDLE); with on_control_plane_loss 'stop' the motion ends now in a
+        category 2 stop."""
         notify.control_plane_lost = True
         action = self._config.on_control_plane_loss
-        _log.error("daemon.control_plane_lost", action=action, state=self._cycle.state)
-        self._notifier.status("control socket lost")
+        _log.error("daemon.control_plane_lost", action=action, reason=reason,
+                   state=self._cycle.state)  # fmt: skip
+        self._notifier.status("control plane lost")
         if action == "stop":
-            message = "control plane lost: the control socket thread ended"
+            message = f"control plane lost: {reason}"
             self._apply_command("stop", {"category": 2, "message": message})
 
     def _on_overrun(self, slot: SlotInfo) -> None:
