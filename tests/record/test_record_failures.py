@@ -154,7 +154,8 @@ def test_full_queue_drops_cycles_without_blocking(run_dir: Path, on_loss: str) -
     returning (False once the queue is full) for every cycle, so the loop never waits for the
     disk; the lost cycles are counted, logged and written as a gap record once the disk answers.
     Deterministic: the disk is released by the producer itself, after the queue has overflowed."""
-    config = RecordConfig(directory=str(run_dir), per_run_directory=False, on_loss=on_loss)
+    config = RecordConfig(directory=str(run_dir), per_run_directory=False, on_loss=on_loss,
+                          queue_cycles=1200)  # fmt: skip
     files: list[HangingFile] = []
 
     def opener(path: Path) -> IO[bytes]:

@@ -17,8 +17,10 @@ from irb6_hil.runtime.sd_notify import SdNotifier
 
 
 def runtime_config(tmp_path: Path | None = None, **overrides: Any) -> RuntimeConfig:
-    """A RuntimeConfig for tests: socket under tmp_path, no mlockall, SCHED_FIFO where permitted."""
-    data: dict[str, Any] = {"realtime": {"mlockall": False}}
+    """A RuntimeConfig for tests: socket under tmp_path, no mlockall, SCHED_FIFO where permitted,
+    the control socket on a thread of the test's process (the daemon subprocess tests run the
+    default, a control-plane process)."""
+    data: dict[str, Any] = {"realtime": {"mlockall": False}, "control_plane": "thread"}
     if tmp_path is not None:
         data["socket_path"] = str(tmp_path / "ctl.sock")
     for key, value in overrides.items():

@@ -37,10 +37,12 @@ class RecordConfig(Section):
     per_run_directory: bool = True
     file_prefix: str = Field(default="run", min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
     queue_cycles: int = Field(
-        default=1200,
+        default=7200,
         ge=1,
         le=1_000_000,
-        description="cycles the writer thread may fall behind; at least 10 s of the loop rate",
+        description="cycles the log writer may fall behind (a slow disk, a control-plane process "
+        "being replaced): at least 10 s of the loop rate; the default is 60 s at 120 Hz, 1 kB a "
+        "cycle",
     )
     flush_interval_s: float = Field(
         default=0.5,

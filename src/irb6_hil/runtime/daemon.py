@@ -362,7 +362,8 @@ class Daemon:
             self._on_control_plane_lost(notify, link.lost)
         elif link.lost is None and notify.control_plane_lost:
             notify.control_plane_lost = False  # a new plane serves: the watchdog is fed again
-            _log.warning("daemon.control_plane_restored", state=self._cycle.state)
+            _log.warning("daemon.control_plane_restored", state=self._cycle.state,
+                         cycle=self.scheduler.cycles)  # fmt: skip
             self._notifier.status(status_text((self._cycle.state, None)))
 
     def _on_control_plane_lost(self, notify: LoopNotifier, reason: str) -> None:
@@ -374,7 +375,7 @@ class Daemon:
         notify.control_plane_lost = True
         action = self._config.on_control_plane_loss
         _log.error("daemon.control_plane_lost", action=action, reason=reason,
-                   state=self._cycle.state)  # fmt: skip
+                   state=self._cycle.state, cycle=self.scheduler.cycles)  # fmt: skip
         self._notifier.status("control plane lost")
         if action == "stop":
             message = f"control plane lost: {reason}"

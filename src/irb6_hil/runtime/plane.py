@@ -63,7 +63,10 @@ class ControlPlane:
     def __init__(self, sock: socket.socket, init: PlaneInit) -> None:
         self._sock = sock
         self._init = init
-        self._status_data = b"{}"
+        # until the loop's first status: what the thread server answers before the first cycle
+        self._status_data = json.dumps(
+            {"state": "STARTING", "runtime": {"ready": False, "pid": init.loop_pid}}
+        ).encode()
         self._status_at = time.monotonic()
         self._status_seen = False
         self._stall_reported = False
@@ -133,7 +136,8 @@ class ControlPlane:
             kind = data[:1]
             if kind == STATUS:
                 self._status_data, self._status_at = data[1:], time.monotonic()
-                self._status_seen = True
+                # a loop that is stopping closes its drivers and log without cycling: no stall
+                self._status_seen = b'"stopping":true' not in data
             elif kind == REPLY:
                 self.queue.answer(json.loads(data[1:]))
             elif kind == WRITER:

@@ -29,6 +29,7 @@ from typing import Any
 
 import orjson
 import structlog
+from pydantic import BaseModel
 
 from irb6_hil.errors import ControlSocketError
 from irb6_hil.logging_setup import ThrottledEvent
@@ -76,8 +77,15 @@ def link_pair() -> tuple[socket.socket, socket.socket]:
 
 
 def encode_json(kind: bytes, payload: Any) -> bytes:
-    """A JSON message; NaN and infinities become null, numpy values plain numbers."""
-    return kind + orjson.dumps(payload, default=json_default, option=orjson.OPT_SERIALIZE_NUMPY)
+    """A JSON message; NaN and infinities become null, numpy values plain numbers, a validated
+    model (the task of a start) its mapping, which the loop validates again."""
+    return kind + orjson.dumps(payload, default=_plain, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, BaseModel):
+        return value.model_dump(mode="json")
+    return json_default(value)
 
 
 class PlaneLink:

@@ -66,6 +66,7 @@ class PlaneSupervisor:
                 [sys.executable, "-m", "irb6_hil.runtime.plane", str(plane_end.fileno())],
                 pass_fds=(plane_end.fileno(),),
                 close_fds=True,
+                env=_plane_environment(),
             )
         except OSError as err:
             loop_end.close()
@@ -129,3 +130,10 @@ class PlaneSupervisor:
             return process.wait(5.0)
         except subprocess.TimeoutExpired:
             return None
+
+
+def _plane_environment() -> dict[str, str]:
+    """This process's environment without systemd's notification variables: only the loop's
+    process (the unit's main process) may say READY=1 or feed the watchdog."""
+    drop = ("NOTIFY_SOCKET", "WATCHDOG_USEC", "WATCHDOG_PID")
+    return {k: v for k, v in os.environ.items() if k not in drop}
