@@ -24,8 +24,8 @@ from tests.drivers.conftest import can_settings
 from tests.drivers.fakes import FakePlant, config_with, fake_plant_factory
 
 from irb6_hil.drivers.registry import open_drivers
-from irb6_hil.drivers.world import SimWorld
 from irb6_hil.sim.strict_peer import StrictBusPeer
+from irb6_hil.sim.world import SimWorld
 
 RESULTS = Path(__file__).resolve().parent / "results_can_sync.md"
 NOTES = """\

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from irb6_hil.config import Irb6Config, load_config, validate
-from irb6_hil.drivers.world import FloatArray
+from irb6_hil.drivers.base import FloatArray
 from irb6_hil.errors import DriverIOError
 
 PAPER_FLAT = "config/paper-flat.yaml"

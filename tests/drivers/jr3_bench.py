@@ -15,7 +15,7 @@ from irb6_hil.drivers.jr3 import (
     load_firmware,
 )
 from irb6_hil.drivers.jr3.firmware import parse_idm
-from irb6_hil.drivers.world import SimWorld
+from irb6_hil.sim.world import SimWorld
 from tests.drivers.fakes import FakePlant
 
 PERIOD = 1 / 120

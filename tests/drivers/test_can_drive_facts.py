@@ -16,10 +16,10 @@ from canopen.sdo.exceptions import SdoAbortedError
 from irb6_hil.drivers.can import drive_facts, drive_units, mode
 from irb6_hil.drivers.can.drive_units import DriveFactors
 from irb6_hil.drivers.registry import Drivers, open_drivers
-from irb6_hil.drivers.world import SimWorld
 from irb6_hil.errors import DriverInitError
 from irb6_hil.sim.strict_drive import StrictOptions
 from irb6_hil.sim.strict_peer import StrictBusPeer
+from irb6_hil.sim.world import SimWorld
 from tests.drivers.conftest import can_settings
 from tests.drivers.fakes import FakePlant, config_with, fake_plant_factory
 

@@ -17,9 +17,9 @@ from irb6_hil.drivers import ActuatorFault, DriveState, SensorStatus
 from irb6_hil.drivers.can import cia402, frames
 from irb6_hil.drivers.can.actuator import CanActuator
 from irb6_hil.drivers.registry import Drivers, open_drivers
-from irb6_hil.drivers.world import SimWorld
 from irb6_hil.errors import DriverInitError
 from irb6_hil.sim.bus_peer import BusPeer
+from irb6_hil.sim.world import SimWorld
 from tests.drivers.conftest import can_settings
 from tests.drivers.fakes import FakePlant, config_with, fake_plant_factory
 

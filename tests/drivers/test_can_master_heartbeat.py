@@ -12,9 +12,9 @@ import pytest
 
 from irb6_hil.drivers.can import cia402
 from irb6_hil.drivers.registry import open_drivers
-from irb6_hil.drivers.world import SimWorld
 from irb6_hil.errors import ConfigError, DriverInitError
 from irb6_hil.sim.strict_peer import StrictBusPeer
+from irb6_hil.sim.world import SimWorld
 from tests.drivers.conftest import can_settings
 from tests.drivers.fakes import FakePlant, config_with, fake_plant_factory
 

@@ -11,9 +11,9 @@ import pytest
 
 from irb6_hil.drivers import ActuatorFault
 from irb6_hil.drivers.registry import Drivers, open_drivers
-from irb6_hil.drivers.world import SimWorld
 from irb6_hil.errors import DriverIOError
 from irb6_hil.sim.strict_peer import StrictBusPeer
+from irb6_hil.sim.world import SimWorld
 from tests.drivers.conftest import can_settings
 from tests.drivers.fakes import FakePlant, config_with, fake_plant_factory
 

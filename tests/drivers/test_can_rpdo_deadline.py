@@ -14,9 +14,9 @@ from canopen.sdo.exceptions import SdoAbortedError
 from irb6_hil.drivers.can.deadline import deadline_ms
 from irb6_hil.drivers.can_config import CanConfig
 from irb6_hil.drivers.registry import open_drivers
-from irb6_hil.drivers.world import SimWorld
 from irb6_hil.errors import DriverInitError
 from irb6_hil.sim.strict_peer import StrictBusPeer
+from irb6_hil.sim.world import SimWorld
 from tests.drivers.conftest import can_settings
 from tests.drivers.fakes import FakePlant, config_with, fake_plant_factory
 

@@ -11,8 +11,8 @@ import pytest
 
 from irb6_hil.drivers.can.actuator import CanActuator
 from irb6_hil.drivers.can.link import CanLink
-from irb6_hil.drivers.world import SimWorld
 from irb6_hil.sim.strict_peer import StrictBusPeer
+from irb6_hil.sim.world import SimWorld
 from tests.drivers.conftest import can_settings
 from tests.drivers.fakes import FakePlant, config_with
 

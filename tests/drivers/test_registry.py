@@ -117,10 +117,61 @@ def test_registry_imports_backends_lazily() -> None:
     """Importing the registry loads no backend: canopen and python-can stay unimported."""
     code = (
         "import sys, irb6_hil.drivers.registry as r; r.known_backends(); "
-        "names = ('can', 'canopen', 'irb6_hil.drivers.sim_daq'); "
+        "names = ('can', 'canopen', 'irb6_hil.sim.sim_daq'); "
         "print(sorted(m for m in names if m in sys.modules))"
     )
     result = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     )
     assert result.stdout.strip() == "[]"
+
+
+def test_real_backends_load_no_sim_code() -> None:
+    """The registry and the real backends (jr3, jr3-mock, can, socketcan) load without any module
+    of the sim package: the simulation sits above the drivers and is named, never imported, by
+    the registry."""
+    code = (
+        "import sys, irb6_hil.drivers.registry as r\n"
+        "for name in ('jr3', 'jr3-mock', 'can', 'socketcan'): r.load_backend(name)\n"
+        "print(sorted(m for m in sys.modules if m.startswith('irb6_hil.sim')))"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    )
+    assert result.stdout.strip() == "[]"
+
+
+def test_a_given_simulation_makes_the_world() -> None:
+    """A simulation passed to open_drivers makes the world the simulated backends share, in
+    place of the one the registry names."""
+    from irb6_hil.sim.in_process import InProcessSimulation
+
+    config = config_with({"actuator": "sim-daq", "force_sensor": "sim-daq"})
+    made: list[float] = []
+
+    class Counting(InProcessSimulation):
+        def world(self, period_s: float):  # type: ignore[no-untyped-def]
+            made.append(period_s)
+            return super().world(period_s)
+
+    with open_drivers(config, simulation=Counting(config, fake_plant_factory)) as drivers:
+        assert drivers.world is not None and drivers.world.stepper == "sim-daq actuator"
+    assert made == [1.0 / config.runtime.rate_hz]
+
+
+def test_sim_daq_refuses_a_foreign_simulation() -> None:
+    """sim-daq reads the plant's sensor model from the in-process simulation; any other
+    simulation is refused at open with an error naming the backend and what it got."""
+
+    class Foreign:
+        def world(self, period_s: float) -> object:
+            raise AssertionError("not reached")
+
+        def open_bus_peer(self, world: object, interface: str, channel: str) -> object:
+            raise AssertionError("not reached")
+
+    config = config_with({"actuator": "sim-daq", "force_sensor": "sim-daq"})
+    with pytest.raises(
+        DriverInitError, match=r"'sim-daq' needs the in-process simulation.*Foreign"
+    ):
+        open_drivers(config, simulation=Foreign())  # type: ignore[arg-type]

@@ -10,7 +10,7 @@ import pytest
 
 from irb6_hil.drivers import SensorStatus
 from irb6_hil.drivers.registry import Drivers
-from irb6_hil.drivers.sim_daq import SimDaqActuator, SimDaqForceSensor
+from irb6_hil.sim.sim_daq import SimDaqActuator, SimDaqForceSensor
 from tests.drivers.conftest import open_backend
 from tests.drivers.fakes import FakePlant
 

@@ -17,10 +17,10 @@ from irb6_hil.drivers import ActuatorFault
 from irb6_hil.drivers.can import cia402
 from irb6_hil.drivers.can_config import CanConfig
 from irb6_hil.drivers.registry import Drivers, open_drivers
-from irb6_hil.drivers.world import SimWorld
 from irb6_hil.errors import DriverInitError
 from irb6_hil.sim.strict_drive import UNIT_RPM, StrictDrive, StrictOptions
 from irb6_hil.sim.strict_peer import EMCY_HEARTBEAT, StrictBusPeer
+from irb6_hil.sim.world import SimWorld
 from tests.drivers.conftest import can_settings
 from tests.drivers.fakes import FakePlant, config_with, fake_plant_factory
 

@@ -92,8 +92,8 @@ def register(subparsers: Any) -> None:
 
 
 def _plant_factory(spec: str | None) -> Any:
-    from irb6_hil.drivers.world import default_plant_factory
     from irb6_hil.errors import ConfigError
+    from irb6_hil.sim.world import default_plant_factory
 
     if spec is None:
         return default_plant_factory
@@ -138,7 +138,7 @@ def _start_control(peer: Any, lock: threading.Lock) -> None:
 def run(args: argparse.Namespace) -> int:
     """Handler of ``irb6-hil sim-peer``."""
     from irb6_hil.config import load_config
-    from irb6_hil.drivers.world import SimWorld
+    from irb6_hil.sim.world import SimWorld
 
     config = load_config(args.config, args.overrides, check_stability=False)
     period_s = 1.0 / config.runtime.rate_hz

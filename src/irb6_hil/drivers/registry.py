@@ -10,6 +10,10 @@ dependency breaks only that backend. A backend class provides ``force_sensor(con
 ``open_drivers(config)`` opens the actuator first (it owns time: it steps the simulated world or
 produces the CAN SYNC), then the force sensor, and returns a :class:`Drivers` container holding
 both, the shared simulated world (when one lives in this process) and the in-process bus peer.
+
+The simulated world and the in-process peer belong to the sim package, above the drivers: a
+context asks a :class:`~irb6_hil.drivers.simulation.Simulation` for them, the one its caller
+gave or else the one ``SIMULATION`` names, imported on first need like a backend.
 """
 
 from __future__ import annotations
@@ -27,23 +31,25 @@ from irb6_hil.drivers.hardware_enable import (
     HardwareEnable,
     open_hardware_enable,
 )
-from irb6_hil.drivers.world import PlantFactory, SimWorld, default_plant_factory
+from irb6_hil.drivers.settings import DriverSettings
+from irb6_hil.drivers.simulation import InProcessPeer, PlantFactory, Simulation, World
 from irb6_hil.errors import DriverError, DriverInitError
 
 if TYPE_CHECKING:
-    from irb6_hil.config.schema import Irb6Config
     from irb6_hil.drivers.can.link import BusFactory, CanLink
-    from irb6_hil.sim.bus_peer import BusPeer
 
 ENTRY_POINT_GROUP = "irb6_hil.drivers"
 
 BACKENDS: dict[str, tuple[str, str]] = {
-    "sim-daq": ("irb6_hil.drivers.sim_daq", "SimDaqBackend"),
+    "sim-daq": ("irb6_hil.sim.sim_daq", "SimDaqBackend"),
     "jr3": ("irb6_hil.drivers.jr3.sensor", "Jr3Backend"),
     "jr3-mock": ("irb6_hil.drivers.jr3.sensor", "Jr3MockBackend"),
     "can": ("irb6_hil.drivers.can.backend", "CanBackend"),
     "socketcan": ("irb6_hil.drivers.can.backend", "SocketCanBackend"),
 }
+
+# The world and the bus peer of a simulated setup: called as ``class(config, plant_factory)``.
+SIMULATION: tuple[str, str] = ("irb6_hil.sim.in_process", "InProcessSimulation")
 
 
 class Backend:
@@ -79,16 +85,27 @@ def load_backend(name: str) -> type[Backend]:
             f"unknown driver backend {name!r}; known backends: {', '.join(sorted(table))}"
         )
     module_name, class_name = table[name]
-    try:
-        module = importlib.import_module(module_name)
-        backend = getattr(module, class_name)
-    except (ImportError, AttributeError) as err:
-        raise DriverInitError(
-            f"driver backend {name!r} ({module_name}) cannot load: {err}"
-        ) from err
+    backend = _import(module_name, class_name, f"driver backend {name!r}")
     if not (isinstance(backend, type) and issubclass(backend, Backend)):
         raise DriverInitError(f"driver backend {name!r}: {module_name}.{class_name} is no Backend")
     return backend
+
+
+def _import(module_name: str, attribute: str, what: str) -> object:
+    try:
+        return getattr(importlib.import_module(module_name), attribute)
+    except (ImportError, AttributeError) as err:
+        raise DriverInitError(f"{what} ({module_name}) cannot load: {err}") from err
+
+
+def load_simulation(config: DriverSettings, plant_factory: PlantFactory | None) -> Simulation:
+    """The simulation ``SIMULATION`` names, made for ``config`` (and a test's plant factory)."""
+    module_name, class_name = SIMULATION
+    factory = _import(module_name, class_name, "the simulated world")
+    if not callable(factory):
+        raise DriverInitError(f"the simulated world: {module_name}.{class_name} is not callable")
+    simulation: Simulation = factory(config, plant_factory)
+    return simulation
 
 
 class DriverContext:
@@ -96,27 +113,35 @@ class DriverContext:
 
     def __init__(
         self,
-        config: Irb6Config,
+        config: DriverSettings,
         plant_factory: PlantFactory | None = None,
         bus_factory: BusFactory | None = None,
+        simulation: Simulation | None = None,
     ) -> None:
         self.config = config
         self.period_s = 1.0 / config.runtime.rate_hz
-        self._plant_factory = plant_factory or default_plant_factory
+        self._plant_factory = plant_factory
+        self._simulation = simulation
         self.bus_factory = bus_factory
-        self._world: SimWorld | None = None
+        self._world: World | None = None
         self._links: dict[tuple[str, str], CanLink] = {}
-        self.peer: BusPeer | None = None
+        self.peer: InProcessPeer | None = None
+
+    def simulation(self) -> Simulation:
+        """The simulation behind the simulated backends (loaded on first use)."""
+        if self._simulation is None:
+            self._simulation = load_simulation(self.config, self._plant_factory)
+        return self._simulation
 
     @property
-    def world_if_any(self) -> SimWorld | None:
+    def world_if_any(self) -> World | None:
         """The simulated world, if a driver asked for one."""
         return self._world
 
-    def world(self) -> SimWorld:
+    def world(self) -> World:
         """The simulated world (created on first use)."""
         if self._world is None:
-            self._world = SimWorld(self._plant_factory(self.config, self.period_s), self.period_s)
+            self._world = self.simulation().world(self.period_s)
         return self._world
 
     def can_link(self, interface: str | None = None) -> CanLink:
@@ -131,11 +156,9 @@ class DriverContext:
         link = self._links.get(key)
         if link is None:
             if config.in_process_peer and self.peer is None:
-                from irb6_hil.sim.bus_peer import BusPeer
-
-                self.peer = BusPeer(
-                    self.config, self.world(), interface=config.interface, channel=config.channel
-                ).open()
+                self.peer = self.simulation().open_bus_peer(
+                    self.world(), config.interface, config.channel
+                )
             link = CanLink(config, self.period_s, self.bus_factory)
             link.open()
             self._links[key] = link
@@ -189,12 +212,12 @@ class Drivers:
         return failed
 
     @property
-    def world(self) -> SimWorld | None:
+    def world(self) -> World | None:
         """The simulated world in this process (None on real hardware or an external peer)."""
         return self.context.world_if_any
 
     @property
-    def peer(self) -> BusPeer | None:
+    def peer(self) -> InProcessPeer | None:
         """The in-process bus peer, for fault injection."""
         return self.context.peer
 
@@ -240,15 +263,16 @@ class Drivers:
 
 
 def open_drivers(
-    config: Irb6Config,
+    config: DriverSettings,
     *,
     plant_factory: PlantFactory | None = None,
     bus_factory: BusFactory | None = None,
     enable_line_factory: EnableLineFactory | None = None,
+    simulation: Simulation | None = None,
 ) -> Drivers:
     """Open the hardware enable (inactive), the configured actuator and force sensor (may
     block); DriverInitError on failure, with everything already opened closed again."""
-    context = DriverContext(config, plant_factory, bus_factory)
+    context = DriverContext(config, plant_factory, bus_factory, simulation)
     opened: list[Actuator | ForceSensor | HardwareEnable] = []
     try:
         enable = open_hardware_enable(config.drivers.hardware_enable, enable_line_factory)

@@ -30,12 +30,12 @@ from canopen.sdo.exceptions import SdoAbortedError
 
 from irb6_hil.drivers.can import cia402, frames
 from irb6_hil.drivers.can.bus import open_bus
-from irb6_hil.drivers.world import SimWorld
 from irb6_hil.errors import DriverInitError
 from irb6_hil.sim.peer_sensor import PeerSensor
+from irb6_hil.sim.world import SimWorld
 
 if TYPE_CHECKING:
-    from irb6_hil.config.schema import Irb6Config
+    from irb6_hil.sim.settings import SimSettings
 
 _NMT_CODES = {"INITIALISING": 0x00, "STOPPED": 0x04, "OPERATIONAL": 0x05, "PRE-OPERATIONAL": 0x7F}
 _ABORT_VALUE_RANGE = 0x06090030
@@ -157,7 +157,7 @@ class BusPeer:
 
     def __init__(
         self,
-        config: Irb6Config,
+        config: SimSettings,
         world: SimWorld,
         *,
         interface: str | None = None,

@@ -8,12 +8,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from irb6_hil.drivers.base import FloatArray
 from irb6_hil.drivers.can import frames
 from irb6_hil.drivers.faults import force_axes
-from irb6_hil.drivers.world import FloatArray
 
 if TYPE_CHECKING:
-    from irb6_hil.config.schema import Irb6Config
+    from irb6_hil.sim.settings import SimSettings
 
 
 class PeerSensor:
@@ -21,7 +21,7 @@ class PeerSensor:
 
     fault_kinds = frozenset({"freeze_force", "force_noise_burst", "drop_sensor_sample"})
 
-    def __init__(self, config: Irb6Config, period_s: float) -> None:
+    def __init__(self, config: SimSettings, period_s: float) -> None:
         can_config, drivers = config.drivers.can, config.drivers
         self._ids = (can_config.sensor.force_id, can_config.sensor.moment_id)
         self._counts_per_unit = 16384.0 / np.asarray(drivers.sensor.full_scale, dtype=np.float64)

@@ -56,8 +56,8 @@ from irb6_hil.sim.strict_drive import (
 from irb6_hil.sim.strict_machine import QUICK_STOP_DECELERATION, ramp_rad_s2
 
 if TYPE_CHECKING:
-    from irb6_hil.config.schema import Irb6Config
-    from irb6_hil.drivers.world import SimWorld
+    from irb6_hil.sim.settings import SimSettings
+    from irb6_hil.sim.world import SimWorld
 
 EMCY_HEARTBEAT = 0x8130  # life guard error or heartbeat error (CiA 301 table 21)
 EMCY_RPDO_TIMEOUT = 0x8250  # RPDO timeout (CiA 301 table 21)
@@ -99,7 +99,7 @@ class StrictBusPeer(BusPeer):
 
     def __init__(
         self,
-        config: Irb6Config,
+        config: SimSettings,
         world: SimWorld,
         *,
         options: StrictOptions | None = None,

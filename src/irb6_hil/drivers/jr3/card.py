@@ -26,7 +26,7 @@ from irb6_hil.drivers.jr3.firmware import make_idm
 from irb6_hil.drivers.jr3.layout import WordMemory
 
 if TYPE_CHECKING:
-    from irb6_hil.drivers.world import SimWorld
+    from irb6_hil.drivers.simulation import World
 
 RESET_IDLE = 0xFFFFFFFF
 _PROGRAM_REGIONS = (
@@ -115,7 +115,7 @@ class EmulatedCard:
         for channel in self._channels:
             channel.service(now, self._boot_s)
 
-    def update(self, world: SimWorld) -> None:
+    def update(self, world: World) -> None:
         """One plant period for every running DSP (a world listener)."""
         for channel in self._channels:
             channel.dsp.update(world)

@@ -39,7 +39,7 @@ from irb6_hil.drivers.jr3.layout import WordMemory
 from irb6_hil.drivers.jr3.reader import decode_full_scale, encode_full_scale
 
 if TYPE_CHECKING:
-    from irb6_hil.drivers.world import SimWorld
+    from irb6_hil.drivers.simulation import World
 
 _SAT_VALUE = 32767  # 32768 - 2^(16 - ADC bits) for a 16-bit ADC
 _NEAR_SAT_VALUE = 26214  # about 80 % of the ADC's range
@@ -138,7 +138,7 @@ class Jr3Emulator(FaultHooks):
                 self.command_log.append((self._now(), code))
                 memory.write(layout.COMMAND_WORD0, self._command(code))
 
-    def update(self, world: SimWorld) -> None:
+    def update(self, world: World) -> None:
         """One host period of DSP processing with the plant's current wrench (the card calls
         ``service`` after it)."""
         true = np.asarray(world.plant.contact_wrench_sensor(), dtype=np.float64)

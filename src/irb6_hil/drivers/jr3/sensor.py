@@ -28,8 +28,8 @@ from irb6_hil.drivers.jr3.reader import Jr3Reader
 from irb6_hil.drivers.registry import Backend, DriverContext
 
 if TYPE_CHECKING:
-    from irb6_hil.config.schema import Irb6Config
-    from irb6_hil.drivers.world import SimWorld
+    from irb6_hil.drivers.settings import DriverSettings
+    from irb6_hil.drivers.simulation import World
 
 FIRMWARE_KEY = "drivers.jr3.firmware_path"
 _NO_OFFSET = np.zeros(6)
@@ -70,7 +70,7 @@ class Jr3ForceSensor(ForceSensor):
 
     backend = "jr3"
 
-    def __init__(self, config: Irb6Config, clock_ns: ClockNs | None = None) -> None:
+    def __init__(self, config: DriverSettings, clock_ns: ClockNs | None = None) -> None:
         super().__init__(config.drivers.sensor, clock_ns)
         self._config = config
         self._reader: Jr3Reader | None = None
@@ -108,7 +108,7 @@ class Jr3MockForceSensor(Jr3ForceSensor):
 
     backend = "jr3-mock"
 
-    def __init__(self, config: Irb6Config, world: SimWorld) -> None:
+    def __init__(self, config: DriverSettings, world: World) -> None:
         super().__init__(config, world.clock_ns)
         drivers = config.drivers
         self._world = world
@@ -135,7 +135,7 @@ class Jr3MockForceSensor(Jr3ForceSensor):
             _download(self._buffer, 1, records, self.clock, self._config.drivers.jr3.firmware_path)
         return self.memory, self.clock
 
-    def _step(self, world: SimWorld) -> None:
+    def _step(self, world: World) -> None:
         self.clock.advance(world.period_s)
         self.card.update(world)
 
@@ -148,7 +148,7 @@ class Jr3PciForceSensor(Jr3ForceSensor):
 
     def __init__(
         self,
-        config: Irb6Config,
+        config: DriverSettings,
         devices: Path = PCI_DEVICES,
         startup_clock: StartupClock | None = None,
     ) -> None:

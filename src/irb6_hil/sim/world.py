@@ -9,48 +9,19 @@ bus peer (on each SYNC). Sensor emulations register as listeners and update afte
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
-import numpy.typing as npt
 
+from irb6_hil.drivers.simulation import FloatArray, PlantLike, World
 from irb6_hil.errors import DriverInitError
+from irb6_hil.sim.joint_plant import JointPlant
+from irb6_hil.sim.settings import SimSettings
 
-if TYPE_CHECKING:  # the config schema imports this package's config module
-    from irb6_hil.config.schema import Irb6Config
-
-FloatArray = npt.NDArray[np.float64]
-
-
-class PlantLike(Protocol):
-    """What the drivers need of the joint-space plant (``irb6_hil.sim.joint_plant.JointPlant``)."""
-
-    @property
-    def time_s(self) -> float: ...
-
-    @property
-    def motor_position_rad(self) -> FloatArray: ...
-
-    @property
-    def motor_velocity_rad_s(self) -> FloatArray: ...
-
-    def step(self, motor_velocity_setpoints_rad_s: FloatArray) -> object: ...
-
-    def contact_wrench_sensor(self) -> FloatArray: ...
+StepListener = Callable[[World], None]
 
 
-PlantFactory = Callable[["Irb6Config", float], PlantLike]
-StepListener = Callable[["SimWorld"], None]
-
-
-def default_plant_factory(config: Irb6Config, period_s: float) -> PlantLike:
+def default_plant_factory(config: SimSettings, period_s: float) -> PlantLike:
     """The project's joint-space plant, started with the tool at the task's start position."""
-    try:
-        from irb6_hil.sim.joint_plant import JointPlant
-    except ImportError as err:
-        raise DriverInitError(
-            f"simulated drivers need irb6_hil.sim.joint_plant.JointPlant: {err}"
-        ) from err
     plant: PlantLike = JointPlant(
         config.robot,
         config.plant,

@@ -41,11 +41,12 @@ from irb6_hil.drivers.base import (
 )
 from irb6_hil.drivers.faults import force_axes
 from irb6_hil.drivers.registry import Backend, DriverContext
-from irb6_hil.drivers.world import SimWorld
+from irb6_hil.drivers.simulation import World
 from irb6_hil.errors import DriverIOError
+from irb6_hil.sim.in_process import in_process
 
 if TYPE_CHECKING:
-    from irb6_hil.config.schema import Irb6Config
+    from irb6_hil.sim.settings import SimSettings
 
 _TARE_CONVERSIONS = 8
 _FEEDBACK_MISSING_CYCLES = 3  # cycles without a counter reading before FEEDBACK_MISSING
@@ -57,7 +58,7 @@ _NONFINITE = "non-finite value injected"
 class AnalogSensorOutputs:
     """The sensor's analog outputs in volts, updated after every plant step (a world listener)."""
 
-    def __init__(self, config: Irb6Config, period_s: float) -> None:
+    def __init__(self, config: SimSettings, period_s: float) -> None:
         drivers = config.drivers
         self._full_scale = np.asarray(drivers.sensor.full_scale, dtype=np.float64)
         self._volts_fs = drivers.sim_daq.sensor_volts_full_scale
@@ -69,7 +70,7 @@ class AnalogSensorOutputs:
         self._state: FloatArray | None = None
         self.volts = np.zeros(6)
 
-    def __call__(self, world: SimWorld) -> None:
+    def __call__(self, world: World) -> None:
         true = np.asarray(world.plant.contact_wrench_sensor(), dtype=np.float64)
         noisy = true + self._rng.normal(0.0, 1.0, 6) * self._noise
         if self._state is None:
@@ -85,7 +86,7 @@ class SimDaqForceSensor(ForceSensor):
 
     backend = "sim-daq"
 
-    def __init__(self, config: Irb6Config, world: SimWorld) -> None:
+    def __init__(self, config: SimSettings, world: World) -> None:
         super().__init__(config.drivers.sensor, world.clock_ns)
         daq = config.drivers.sim_daq
         self._config = config
@@ -219,7 +220,7 @@ class SimDaqActuator(Actuator):
 
     backend = "sim-daq"
 
-    def __init__(self, config: Irb6Config, world: SimWorld) -> None:
+    def __init__(self, config: SimSettings, world: World) -> None:
         n_axes = len(np.asarray(world.plant.motor_position_rad))
         super().__init__(n_axes, world.clock_ns)
         daq = config.drivers.sim_daq
@@ -381,9 +382,9 @@ class SimDaqBackend(Backend):
     @classmethod
     def force_sensor(cls, context: DriverContext) -> ForceSensor:
         """The A/D side of the card."""
-        return SimDaqForceSensor(context.config, context.world())
+        return SimDaqForceSensor(in_process(context, cls.name).config, context.world())
 
     @classmethod
     def actuator(cls, context: DriverContext) -> Actuator:
         """The D/A and counter side of the card; it steps the world."""
-        return SimDaqActuator(context.config, context.world())
+        return SimDaqActuator(in_process(context, cls.name).config, context.world())
