@@ -35,7 +35,7 @@ from tests.synthetic import WrittenRun, write_run
 
 from benchmarks.notes import hand_notes
 from irb6_hil.analysis.loader import load_log
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.record import CYCLE_TOPICS, RecordConfig
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.control.controller import AdaptiveImpedanceController, ControlSetpoint
 from irb6_hil.sim.cartesian_plant import CartesianPlant
 from irb6_hil.sim.runner import expected_duration_s, run_experiment
@@ -75,7 +75,7 @@ def setup_cost(repetitions: int) -> tuple[float, float]:
 _FIRST_RUN = """
 import json, time
 started = time.perf_counter()
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.sim.runner import run_experiment
 config = load_config("config/paper-flat.yaml")
 imported = time.perf_counter()

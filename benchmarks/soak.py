@@ -65,7 +65,7 @@ import numpy as np
 from benchmarks.bench_runtime import steal_seconds
 from benchmarks.notes import hand_notes
 from irb6_hil.analysis.loader import RunLog, load_log
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.errors import ControlSocketError
 from irb6_hil.runtime.control_client import ControlClient
 from irb6_hil.safety import reasons as r

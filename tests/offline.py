@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper
 from irb6_hil.sim.faults import parse_fault_spec

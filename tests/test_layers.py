@@ -39,12 +39,14 @@ def _lint(root: Path) -> subprocess.CompletedProcess[str]:
 
 def test_make_lint_runs_the_layers_contract() -> None:
     """The lint target runs import-linter on the contract in pyproject.toml, which names the
-    layers from the commands down to errors."""
+    layers from the commands and the composed configuration down to errors, and ignores no
+    import."""
     makefile = (REPO / "Makefile").read_text()
     target = re.search(r"^lint:.*?(?=^\S)", makefile, flags=re.M | re.S)
     assert target is not None and COMMAND in target.group(0)
     pyproject = (REPO / "pyproject.toml").read_text()
-    assert 'type = "layers"' in pyproject and '"cli : commands : stability_check"' in pyproject
+    assert "ignored_imports" not in pyproject
+    assert 'type = "layers"' in pyproject and '"cli : commands : composition"' in pyproject
 
 
 @pytest.mark.parametrize(
@@ -80,21 +82,23 @@ def test_lint_refuses_an_upward_import(
     assert dotted in refused.stdout
 
 
-def test_lint_refuses_the_whole_config_below_sim(tmp_path: Path) -> None:
-    """A package below sim importing Irb6Config (config.schema, which composes every section) at
-    run time breaks the second contract, though config/ is the bottom layer; under TYPE_CHECKING
-    it does not, since that import never runs."""
+def test_lint_refuses_the_whole_config_below_the_top(tmp_path: Path) -> None:
+    """A package below the top importing Irb6Config (composition.schema, which composes every
+    section) at run time is an upward import the layers contract refuses; under TYPE_CHECKING it
+    is not, since that import never runs."""
     root = _copy(tmp_path)
-    path = root / "src" / "irb6_hil" / "safety" / "limits.py"
+    path = root / "src" / "irb6_hil" / "runtime" / "offline.py"
     original = path.read_text()
     typing_only = (
-        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import irb6_hil.config.schema\n"
+        "from typing import TYPE_CHECKING\n"
+        "if TYPE_CHECKING:\n    import irb6_hil.composition.schema\n"
     )
     path.write_text(original + "\n\n" + typing_only)
     typed = _lint(root)
     assert typed.returncode == 0, typed.stdout[-3000:]
-    path.write_text(original + "\n\nimport irb6_hil.config.schema\n")
+    path.write_text(original + "\n\nimport irb6_hil.composition.schema\n")
     refused = _lint(root)
     assert refused.returncode == 1, refused.stdout[-3000:]
-    assert "Below sim, no package imports the whole configuration BROKEN" in refused.stdout
-    assert "irb6_hil.safety.limits -> irb6_hil.config.schema" in refused.stdout
+    assert "Layers only point down BROKEN" in refused.stdout
+    assert "irb6_hil.runtime is not allowed to import irb6_hil.composition" in refused.stdout
+    assert "irb6_hil.runtime.offline -> irb6_hil.composition.schema" in refused.stdout

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from irb6_hil.analysis.loader import load_log
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.record.derived import LazyColumns, robot_model
 from irb6_hil.record.replay_inputs import conversions_at, rebuild_period, rebuild_wrench
 from irb6_hil.record.signals import CARTESIAN, COMMAND, JOINTS, MOTORS, SENSOR, TIMING

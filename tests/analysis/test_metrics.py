@@ -12,7 +12,7 @@ import pytest
 
 from irb6_hil.analysis.predictions import f_bound_slide_limit_m, predicted_ramp_error_n
 from irb6_hil.cli import main
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.metrics import (
     SETTLE_HOLD_S,
     MetricsInput,

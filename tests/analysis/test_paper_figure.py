@@ -19,7 +19,7 @@ from irb6_hil.analysis.paper_figure import (
 )
 from irb6_hil.analysis.plots import paper_figure_data
 from irb6_hil.commands.sim import figure_data
-from irb6_hil.config import Irb6Config, load_config
+from irb6_hil.composition import Irb6Config, load_config
 from irb6_hil.sim.recording import write_trace_log
 from irb6_hil.sim.runner import SimTrace, run_experiment
 

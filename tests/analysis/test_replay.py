@@ -11,6 +11,7 @@ from tests.offline import open_offline_cycle
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.analysis.replay import logged_commands, replay
 from irb6_hil.cli import main
+from irb6_hil.composition import Irb6Config, load_config, logged_config
 from irb6_hil.errors import ConfigError, DriverError, Irb6Error
 from irb6_hil.record.mcap_read import LogFormatError
 from irb6_hil.runtime.cycle import DataPathCycle
@@ -36,6 +37,11 @@ def _record_run(config_dir: Path, directory: Path, faults: tuple[str, ...] = ())
         cycle.close()
 
 
+def _logged(run_dir: Path) -> Irb6Config:
+    """The configuration the run in ``run_dir`` recorded."""
+    return logged_config(load_log([run_dir]), str(run_dir))
+
+
 def _run_to_the_end(cycle: DataPathCycle, stepper: OfflineStepper) -> Path:
     """Step until the task is done and the cycle stopped; the run's log directory."""
     stepper.run_until(lambda: cycle.task_done() and cycle.is_stopped(), 3000)
@@ -48,10 +54,12 @@ def test_replay_with_logged_config_is_bit_exact(config_dir: Path, tmp_path: Path
     loaded once serves the replay, which reports its progress up to the last cycle."""
     run_dir = _record_run(config_dir, tmp_path / "run")
     progress: list[tuple[int, int]] = []
+    run = load_log([run_dir])
     result = replay(
         [run_dir],
+        logged_config(run, str(run_dir)),
         out_dir=tmp_path / "replay",
-        run=load_log([run_dir]),
+        run=run,
         on_progress=lambda done, total: progress.append((done, total)),
     )
     assert result.cycles > 1000
@@ -65,7 +73,7 @@ def test_replay_with_injected_faults_is_bit_exact(config_dir: Path, tmp_path: Pa
     run_dir = _record_run(
         config_dir, tmp_path / "run", ("4+0.3:force_noise_burst:z=1", "5:drop_sensor_sample=1")
     )
-    result = replay([run_dir], out_dir=tmp_path / "replay")
+    result = replay([run_dir], _logged(run_dir), out_dir=tmp_path / "replay")
     assert result.exact, result.first_mismatch
 
 
@@ -93,12 +101,12 @@ def test_replay_with_other_config_writes_a_new_log(
     assert report["replayed"]["slide_mean_fz_n"] is not None
 
 
-def test_replay_refuses_a_file_that_is_no_mcap(tmp_path: Path) -> None:
+def test_replay_refuses_a_file_that_is_no_mcap(config_dir: Path, tmp_path: Path) -> None:
     """A file that is no irb6-hil log is a clear error naming the file, not a crash."""
     bogus = tmp_path / "x.mcap"
     bogus.write_bytes(b"not an mcap file")
     with pytest.raises(LogFormatError, match=f"{bogus}: not an MCAP file"):
-        replay([bogus])
+        replay([bogus], load_config(config_dir / "paper-flat.yaml", check_stability=False))
 
 
 def test_replay_refuses_a_sim_trace(
@@ -112,7 +120,7 @@ def test_replay_refuses_a_sim_trace(
     (run_dir,) = [p for p in tmp_path.iterdir() if p.is_dir()]
     capsys.readouterr()
     with pytest.raises(ConfigError, match=f"{run_dir}: this log was written by `irb6-hil sim"):
-        replay([run_dir], out_dir=tmp_path / "replay")
+        replay([run_dir], _logged(run_dir), out_dir=tmp_path / "replay")
     assert main(["replay", str(run_dir), "--out", str(tmp_path / "replay")]) == 2
     assert "cannot be replayed" in capsys.readouterr().err
 
@@ -178,6 +186,6 @@ def test_replay_applies_a_refused_start_as_it_happened(
         cycle.close()
     refused = [c for c in logged_commands(load_log([run_dir])) if c.refused]
     assert [(c.name, "undervoltage" in c.refused) for c in refused] == [("start", True)]
-    result = replay([run_dir], out_dir=tmp_path / "replay")
+    result = replay([run_dir], _logged(run_dir), out_dir=tmp_path / "replay")
     assert result.exact, result.first_mismatch
     assert result.snapshot["task_done"]

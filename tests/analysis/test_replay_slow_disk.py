@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from tests.analysis.test_replay import _record_run
+from tests.analysis.test_replay import _logged, _record_run
 
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.analysis.replay import replay
@@ -94,7 +94,7 @@ def test_offline_run_waits_for_a_hung_disk_and_replays_exactly(
     assert run.gaps == []
     cycles = run.channels["/irb6/timing"]["cycle"]
     np.testing.assert_array_equal(cycles, np.arange(cycles.shape[0]))
-    result = replay([run_dir], out_dir=tmp_path / "replay")
+    result = replay([run_dir], _logged(run_dir), out_dir=tmp_path / "replay")
     assert result.exact, result.first_mismatch
     assert result.lost_input_cycles == 0
 

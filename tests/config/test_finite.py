@@ -17,7 +17,8 @@ from typing import Any
 import pytest
 import yaml
 
-from irb6_hil.config import load_config, load_model
+from irb6_hil.composition import load_config
+from irb6_hil.config import load_model
 from irb6_hil.errors import ConfigError
 from irb6_hil.robot.config import RobotConfig
 

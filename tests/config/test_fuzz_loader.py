@@ -21,10 +21,10 @@ import yaml
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from irb6_hil.config import load_config, stability_report
+from irb6_hil.composition import load_config, stability_report
+from irb6_hil.composition.schema import Irb6Config
 from irb6_hil.config.loader import validate
 from irb6_hil.config.safe_yaml import load_yaml_text
-from irb6_hil.config.schema import Irb6Config
 from irb6_hil.errors import ConfigError
 from irb6_hil.task.config import TaskConfig
 

@@ -143,9 +143,9 @@ def test_fault_specs_are_checked_against_the_robot(
 def test_a_task_alone_is_checked_against_a_safety_section(config_dir: Path) -> None:
     """task_problems (for a task given at run time) names each key of the task that does not fit
     the daemon's safety section, and nothing for the shipped task."""
-    from irb6_hil.config import load_config
-    from irb6_hil.config.consistency import task_problems
+    from irb6_hil.composition import load_config
     from irb6_hil.config.loader import validate
+    from irb6_hil.safety.task_fit import task_problems
     from irb6_hil.task.config import TaskConfig
 
     config = load_config(config_dir / "sim.yaml")

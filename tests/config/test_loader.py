@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from irb6_hil.cli import main
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.errors import ConfigError, StabilityError
 
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.control.controller import AdaptiveImpedanceController, ControlSetpoint
 from irb6_hil.errors import ControlInputError
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.errors import StabilityError
 from irb6_hil.sim.runner import experiment_metrics, run_experiment
 

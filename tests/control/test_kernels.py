@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from irb6_hil import jit
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.control import kernels
 from irb6_hil.control.controller import AdaptiveImpedanceController, ControlSetpoint
 from irb6_hil.task.runner import TaskRunner

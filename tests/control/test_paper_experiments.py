@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from irb6_hil.analysis.predictions import predicted_ramp_error_n
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.metrics import PaperMetrics
 from irb6_hil.sim.runner import SimTrace, experiment_metrics, run_experiment
 

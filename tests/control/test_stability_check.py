@@ -1,5 +1,5 @@
-"""The stability check of a configuration as it will run (``irb6_hil.stability_check``) and the
-``check-config`` and ``sim`` commands that use it."""
+"""The stability check of a configuration as it will run (``irb6_hil.composition.stability``)
+and the ``check-config`` and ``sim`` commands that use it."""
 
 from __future__ import annotations
 
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from irb6_hil.cli import main
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
+from irb6_hil.composition.stability import analyse_config, loop_plant, plant_is_simulated
 from irb6_hil.control.stability import AxisLoop
 from irb6_hil.errors import StabilityError
-from irb6_hil.stability_check import analyse_config, loop_plant, plant_is_simulated
 
 SHIPPED = ("paper-flat.yaml", "paper-incline.yaml", "robust.yaml", "sim.yaml", "socketcan.yaml",
            "robot.yaml")  # fmt: skip

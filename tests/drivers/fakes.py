@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from irb6_hil.config import Irb6Config, load_config, validate
+from irb6_hil.composition import Irb6Config, load_config
+from irb6_hil.config import validate
 from irb6_hil.drivers.base import FloatArray
 from irb6_hil.errors import DriverIOError
 

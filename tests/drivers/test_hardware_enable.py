@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 import structlog
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.drivers.hardware_enable import HardwareEnable, HardwareEnableConfig
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import DriverIOError, Irb6Error

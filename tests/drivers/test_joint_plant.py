@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.drivers.registry import open_drivers
 from irb6_hil.sim.joint_plant import JointPlant
 from tests.drivers.conftest import can_settings

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.drivers.can.bus import loopback_channel
 from tests.paper_checks import assert_paper_flat_run
 from tests.sim.peer_processes import udp_multicast_skip_reason

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.drivers.registry import open_drivers
 from tests.drivers.conftest import socketcan_skip_reason
 from tests.paper_checks import assert_paper_flat_run

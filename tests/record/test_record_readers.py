@@ -20,7 +20,7 @@ from tests.synthetic import write_run
 
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.cli import main
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.record import RecordConfig
 from irb6_hil.record.signals import CYCLE_TOPICS, EVENTS, TIMING
 from irb6_hil.runtime.cycle import DataPathCycle

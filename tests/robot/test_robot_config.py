@@ -67,7 +67,7 @@ def test_alternative_lower_arm_length() -> None:
 
 def test_root_config_has_the_robot_section() -> None:
     """The root configuration carries the IRb 6 by default and accepts robot overrides."""
-    from irb6_hil.config.schema import Irb6Config
+    from irb6_hil.composition.schema import Irb6Config
 
     field = Irb6Config.model_fields["robot"]
     assert field.default == RobotConfig()

@@ -9,7 +9,7 @@ import pytest
 from tests.offline import CAN_VIRTUAL_BUS
 from tests.paper_checks import assert_paper_flat_run
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import run_task
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.drivers.registry import DriverContext, Drivers
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.cycle_api import SlotInfo

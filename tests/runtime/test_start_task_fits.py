@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.errors import Irb6Error
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper

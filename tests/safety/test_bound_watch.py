@@ -9,7 +9,7 @@ from typing import Any
 from safety_helpers import make_supervisor, nominal_context, safety_config, set_command
 from structlog.testing import capture_logs
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper
 from irb6_hil.safety import SupervisorState

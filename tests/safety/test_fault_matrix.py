@@ -18,8 +18,8 @@ import numpy as np
 import pytest
 from tests.offline import CAN_VIRTUAL_BUS, open_offline_cycle
 
-from irb6_hil.config import load_config
-from irb6_hil.config.schema import Irb6Config
+from irb6_hil.composition import load_config
+from irb6_hil.composition.schema import Irb6Config
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import Irb6Error
 from irb6_hil.runtime.cycle import DataPathCycle

@@ -16,7 +16,7 @@ from safety_helpers import make_supervisor, nominal_context, safety_config, set_
 from tests.offline import CAN_VIRTUAL_BUS, open_offline_cycle
 
 from irb6_hil.analysis.loader import load_log
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.errors import DriverError, Irb6Error, SafetyTrip
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper

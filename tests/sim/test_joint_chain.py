@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from irb6_hil.analysis.predictions import predicted_ramp_error_n
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.sim.runner import experiment_metrics, run_experiment
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.sim.config import EnvironmentConfig, SensorModelConfig, ServoConfig
 from irb6_hil.sim.environment import Environment
 from irb6_hil.sim.runner import run_experiment

@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 
 from irb6_hil.cli import main
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.runtime.offline_sim import simulated_backends
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "runtime"))

@@ -8,7 +8,7 @@ import numpy as np
 
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.cli import main
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.record.signals import CARTESIAN, JOINTS, MOTORS
 from irb6_hil.robot.kinematics import Kinematics
 from irb6_hil.robot.motors import MotorMap

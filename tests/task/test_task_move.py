@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from irb6_hil.config import load_config
+from irb6_hil.composition import load_config
 from irb6_hil.config.loader import validate
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper

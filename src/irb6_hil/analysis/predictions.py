@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import math
 
-from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.gains import resolve_gains
+from irb6_hil.sim.settings import SimSettings
 
 AXIS_Z = 2
 
 
-def ramp_speed_m_per_s(config: Irb6Config) -> float:
+def ramp_speed_m_per_s(config: SimSettings) -> float:
     """How fast the surface rises under the tool while sliding at the configured speed."""
     env = config.plant.environment
     if env.surface != "incline":
@@ -18,7 +18,7 @@ def ramp_speed_m_per_s(config: Irb6Config) -> float:
     return config.task.slide_speed_m_per_s * math.tan(math.radians(env.incline_deg))
 
 
-def predicted_ramp_error_n(config: Irb6Config) -> float:
+def predicted_ramp_error_n(config: SimSettings) -> float:
     """Steady force error of the linearised loop while the surface rises as a ramp.
 
     docs/type1-ramp-error.md: in steady state f must rise as fast as the surface, and
@@ -31,7 +31,7 @@ def predicted_ramp_error_n(config: Irb6Config) -> float:
     return ramp_speed_m_per_s(config) / (a1 * gains.wp)
 
 
-def f_bound_slide_limit_m(config: Irb6Config) -> float:
+def f_bound_slide_limit_m(config: SimSettings) -> float:
     """How far the tool can slide up or down the incline before f reaches its bound.
 
     In contact f carries the tool's height with the surface, plus the lead of xR over xC that a

@@ -29,8 +29,6 @@ import numpy as np
 import numpy.typing as npt
 
 from irb6_hil.analysis.loader import RunLog, load_log
-from irb6_hil.config.loader import validate
-from irb6_hil.config.schema import Irb6Config
 from irb6_hil.drivers.base import (
     Actuator,
     ActuatorFault,
@@ -55,6 +53,7 @@ from irb6_hil.record.signals import (
 )
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.cycle_api import SlotInfo
+from irb6_hil.runtime.settings import CycleSettings
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -165,7 +164,7 @@ class ReplayForceSensor(ForceSensor):
 
     backend = "replay"
 
-    def __init__(self, config: Irb6Config, inputs: ReplayInputs, clock: _ReplayClock) -> None:
+    def __init__(self, config: CycleSettings, inputs: ReplayInputs, clock: _ReplayClock) -> None:
         super().__init__(config.drivers.sensor, clock)
         self._inputs = inputs
         self.index = 0
@@ -293,26 +292,20 @@ class ReplayResult:
         return self.matching_cycles == self.cycles
 
 
-def logged_config(run: RunLog, source: str) -> Irb6Config:
-    """The resolved configuration recorded in the run."""
-    data = run.config()
-    if not data:
-        raise ConfigError(f"{source}: the log holds no resolved configuration")
-    return validate(Irb6Config, data, f"{source} (recorded config)")
-
-
 # How often (in cycles) replay reports progress: often enough for a bar, too rarely to cost.
 PROGRESS_EVERY = 1000
 
 
 def replay(
     paths: list[Path],
-    config: Irb6Config | None = None,
+    config: CycleSettings,
     out_dir: Path | None = None,
     run: RunLog | None = None,
     on_progress: Callable[[int, int], None] | None = None,
 ) -> ReplayResult:
-    """Replay the run in ``paths`` with its own configuration, or with ``config``.
+    """Replay the run in ``paths`` with ``config``: the one the run recorded
+    (``irb6_hil.composition.logged_config``, which the whole configuration's schema validates)
+    for a bit-exact replay, or another to see what it would have commanded.
 
     ``run`` is the already loaded log of ``paths`` (loaded here when not given); ``on_progress``
     is called with (cycles done, cycles in all) every ``PROGRESS_EVERY`` cycles and at the end.
@@ -320,16 +313,14 @@ def replay(
     if run is None:
         run = load_log(paths)
     source = str(paths[0])
-    original = logged_config(run, source)
-    use = config if config is not None else original
     try:
         inputs = ReplayInputs.from_log(run)
     except ConfigError as err:
         raise ConfigError(f"{source}: {err}") from err
     directory = out_dir if out_dir is not None else Path(tempfile.mkdtemp(prefix="irb6-replay-"))
-    use = use.model_copy(
+    use = config.model_copy(
         update={
-            "record": use.record.model_copy(update={"directory": str(directory)}),
+            "record": config.record.model_copy(update={"directory": str(directory)}),
             "faults": (),  # the faults are in the logged inputs already
         }
     )
@@ -337,7 +328,7 @@ def replay(
     sensor = ReplayForceSensor(use, inputs, clock)
     actuator = ReplayActuator(inputs, clock)
 
-    def drivers_factory(cfg: Irb6Config) -> Drivers:
+    def drivers_factory(cfg: CycleSettings) -> Drivers:
         actuator.open()
         sensor.open()
         return Drivers(sensor, actuator, DriverContext(cfg))

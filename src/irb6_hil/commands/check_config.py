@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
     """Handler of ``irb6-hil check-config``."""
     import yaml
 
-    from irb6_hil.config import load_config, stability_report
+    from irb6_hil.composition import load_config, stability_report
     from irb6_hil.errors import ConfigError
 
     if (args.file is None) == (args.config_file is None):

@@ -47,7 +47,7 @@ def resolve_socket(args: argparse.Namespace) -> str:
     if args.socket:
         return str(args.socket)
     if args.config is not None:
-        from irb6_hil.config import load_config
+        from irb6_hil.composition import load_config
 
         return load_config(args.config).runtime.socket_path
     return os.environ.get(SOCKET_ENV) or RuntimeConfig().socket_path

@@ -33,18 +33,19 @@ def run(args: argparse.Namespace) -> int:
     from irb6_hil.analysis.loader import load_log
     from irb6_hil.analysis.replay import replay
     from irb6_hil.commands.progress import Progress
-    from irb6_hil.config import load_config
+    from irb6_hil.composition import load_config, logged_config
     from irb6_hil.logging_setup import configure_logging
     from irb6_hil.metrics import compute_metrics
 
     configure_logging("warning")  # events go to stderr; stdout is the report
     other = load_config(args.config, args.overrides) if args.config is not None else None
     logged = load_log(list(args.log))
+    config = other if other is not None else logged_config(logged, str(args.log[0]))
     progress = Progress(logged.cycles, "cycles")
     try:
         result = replay(
             list(args.log),
-            other,
+            config,
             args.out,
             run=logged,
             on_progress=lambda done, _n: progress.step(done),

@@ -64,7 +64,7 @@ def _build_cycle(config: Any, config_path: Path) -> Any:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from irb6_hil.config import load_config
+    from irb6_hil.composition import load_config
     from irb6_hil.logging_setup import configure_logging, shutdown_logging
     from irb6_hil.runtime.daemon import Daemon, DaemonOptions
     from irb6_hil.runtime.instance_lock import InstanceLock, lock_targets
@@ -102,7 +102,7 @@ def _with_faults(config: Any, specs: list[str]) -> Any:
     (and the CAN drives' nodes) as it is parsed."""
     if not specs:
         return config
-    from irb6_hil.config.consistency import CAN_ACTUATORS, motor_axes
+    from irb6_hil.composition.consistency import CAN_ACTUATORS, motor_axes
     from irb6_hil.sim.faults import parse_fault_spec
 
     nodes = config.drivers.can.node_ids if config.drivers.actuator in CAN_ACTUATORS else None

@@ -53,8 +53,8 @@ def register(subparsers: Any) -> None:
 
 def _check_stability(config: Any, source: Path, allow_unstable: bool) -> None:
     """Refuse a run the linearised loop says is unstable, unless the user asked for it."""
+    from irb6_hil.composition.stability import analyse_config
     from irb6_hil.errors import StabilityError
-    from irb6_hil.stability_check import analyse_config
 
     failures = analyse_config(config, simulated=True).failures()
     if not failures:
@@ -73,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         predicted_ramp_error_n,
         ramp_speed_m_per_s,
     )
-    from irb6_hil.config import load_config
+    from irb6_hil.composition import load_config
 
     config = load_config(args.config, args.overrides, check_stability=False)
     _check_stability(config, args.config, args.allow_unstable)

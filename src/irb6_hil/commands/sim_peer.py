@@ -137,7 +137,7 @@ def _start_control(peer: Any, lock: threading.Lock) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Handler of ``irb6-hil sim-peer``."""
-    from irb6_hil.config import load_config
+    from irb6_hil.composition import load_config
     from irb6_hil.sim.world import SimWorld
 
     config = load_config(args.config, args.overrides, check_stability=False)

@@ -17,7 +17,7 @@ participation factors, |left x right eigenvector| per state, which do not depend
 units): "the slowest mode is the adaptation of f" says which knob moves it.
 
 This module takes the controller's own section and a :class:`LoopPlant` of plain numbers; the
-composition layer (``irb6_hil.stability_check``) fills those from the whole configuration.
+composition layer (``irb6_hil.composition.stability``) fills those from the whole configuration.
 """
 
 from __future__ import annotations

@@ -31,7 +31,6 @@ from typing import Any
 import numpy as np
 import structlog
 
-from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController, ControlSetpoint
 from irb6_hil.drivers.base import DriveState, SensorStatus
 from irb6_hil.drivers.faults import FaultInjector
@@ -45,6 +44,7 @@ from irb6_hil.runtime.cycle_api import SlotInfo
 from irb6_hil.runtime.cycle_commands import OperatorCommands
 from irb6_hil.runtime.cycle_recording import CycleRecording
 from irb6_hil.runtime.cycle_status import CycleStatus
+from irb6_hil.runtime.settings import CycleSettings
 from irb6_hil.runtime.task_metrics import TaskMetricsTrace
 from irb6_hil.safety import (
     MotionCommand,
@@ -79,10 +79,10 @@ class DataPathCycle(OperatorCommands, CycleStatus, CycleRecording):
 
     def __init__(
         self,
-        config: Irb6Config,
+        config: CycleSettings,
         config_path: Path | None = None,
         *,
-        drivers_factory: Callable[[Irb6Config], Drivers] = open_drivers,
+        drivers_factory: Callable[[CycleSettings], Drivers] = open_drivers,
     ) -> None:
         self.config = config
         self.config_path = config_path

@@ -99,7 +99,7 @@ class OperatorCommands(CycleState):
     def _check_task_fits(self, task: TaskConfig) -> None:
         """A task given at run time fits the running safety limits as a config's task must: its
         setpoint below the force ceiling, its moves inside the workspace (a few comparisons)."""
-        from irb6_hil.config.consistency import task_problems
+        from irb6_hil.safety.task_fit import task_problems
 
         found = task_problems(task, self.config.safety)
         if found:

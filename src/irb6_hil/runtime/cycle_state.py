@@ -14,11 +14,11 @@ from typing import Any
 
 import numpy as np
 
-from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController
 from irb6_hil.drivers.registry import Drivers
 from irb6_hil.record import CycleRecord, Recorder
 from irb6_hil.record.replay_inputs import InputResiduals
+from irb6_hil.runtime.settings import CycleSettings
 from irb6_hil.runtime.task_metrics import TaskMetricsTrace
 from irb6_hil.safety import SafetyContext, Supervisor, SupervisorState
 from irb6_hil.safety.pipeline import LimitPipeline
@@ -31,7 +31,7 @@ from irb6_hil.task.runner import TaskRunner
 class CycleState:
     """The data path's shared state (see the module docstring)."""
 
-    config: Irb6Config
+    config: CycleSettings
     config_path: Path | None
     drivers: Drivers | None
     recorder: Recorder | None

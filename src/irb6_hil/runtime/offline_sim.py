@@ -18,11 +18,11 @@ from typing import Any
 
 import numpy as np
 
-from irb6_hil.config.schema import Irb6Config
 from irb6_hil.metrics import PaperMetrics, compute_metrics
 from irb6_hil.record.codec import quantize
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.settings import CycleSettings
 from irb6_hil.sim.runner import surface_normal
 
 # Backends that never leave this process (CAN counts only on the virtual bus with its in-process
@@ -60,7 +60,7 @@ class DaemonPathRun:
     log_dir: Path | None  # the MCAP run directory when recorded
 
 
-def simulated_backends(config: Irb6Config) -> bool:
+def simulated_backends(config: CycleSettings) -> bool:
     """Both configured backends stay inside this process: sim-daq, jr3-mock, or CAN on
     python-can's virtual bus with the in-process bus peer playing the drives."""
     drivers = config.drivers
@@ -72,7 +72,7 @@ def simulated_backends(config: Irb6Config) -> bool:
     )
 
 
-def _for_simulation(config: Irb6Config, record_dir: Path | None) -> Irb6Config:
+def _for_simulation(config: CycleSettings, record_dir: Path | None) -> CycleSettings:
     """Simulated backends only (a robot's configuration gets sim-daq in place of its drivers:
     `sim` must never move a real robot); record only when asked to, and never serve the live
     view (its port is the daemon's)."""
@@ -91,7 +91,7 @@ def _for_simulation(config: Irb6Config, record_dir: Path | None) -> Irb6Config:
 
 
 def run_daemon_path(
-    config: Irb6Config, config_path: Path | None = None, record_dir: Path | None = None
+    config: CycleSettings, config_path: Path | None = None, record_dir: Path | None = None
 ) -> DaemonPathRun:
     """Open the data path on ``config``'s drivers, start its task, step until the task has ended
     (done, or stopped by a trip) and no motion is commanded; close. ``record_dir``: also write
@@ -158,7 +158,7 @@ def _trip(fields: dict[str, str | int], period_s: float) -> Trip:
     )
 
 
-def _metrics(config: Irb6Config, series: Any, force_true_n: np.ndarray | None) -> PaperMetrics:
+def _metrics(config: CycleSettings, series: Any, force_true_n: np.ndarray | None) -> PaperMetrics:
     """The task's metrics from the force as a log stores it (1 mN, so that ``analyze`` on the
     recorded run prints the same numbers), with the simulator's true force and surface."""
     return compute_metrics(

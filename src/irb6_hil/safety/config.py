@@ -16,7 +16,7 @@ from irb6_hil.config.base import Section
 Triple = tuple[float, float, float]
 StopCategoryValue = Literal[0, 1, 2]
 # No robot this daemon drives reaches farther than this from its base; the robot section's reach
-# refines it where the whole configuration is composed (config.consistency).
+# refines it where the whole configuration is composed (composition.consistency).
 MAX_BOX_M = 10.0
 
 

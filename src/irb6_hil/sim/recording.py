@@ -19,7 +19,6 @@ import numpy as np
 import numpy.typing as npt
 
 from irb6_hil import __version__
-from irb6_hil.config.schema import Irb6Config
 from irb6_hil.drivers.records import SensorStatus
 from irb6_hil.record import Recorder, RecordLayout
 from irb6_hil.record.signals import META_SOURCE, SIM_TRACE_SOURCE
@@ -28,6 +27,7 @@ from irb6_hil.robot.kinematics import Kinematics
 from irb6_hil.robot.motors import MotorMap
 from irb6_hil.safety import reasons
 from irb6_hil.sim.runner import SimTrace, saturated_cycles
+from irb6_hil.sim.settings import SimSettings
 
 
 def arm_pose(
@@ -49,7 +49,7 @@ def arm_pose(
 
 
 def write_trace_log(
-    config: Irb6Config, trace: SimTrace, directory: Path, config_path: Path | None = None
+    config: SimSettings, trace: SimTrace, directory: Path, config_path: Path | None = None
 ) -> Path:
     """Record every cycle of ``trace`` under ``directory``; returns the run's log directory."""
     cycles = trace.time_s.shape[0]

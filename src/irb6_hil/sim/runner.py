@@ -15,13 +15,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController
 from irb6_hil.jit import njit
 from irb6_hil.metrics import MetricsInput, PaperMetrics, compute_metrics
 from irb6_hil.sim.cartesian_plant import CartesianPlant
 from irb6_hil.sim.joint_chain import JointChainPlant
 from irb6_hil.sim.sensor_model import COUNT_LIMIT, JR3_COUNTS_FULL_SCALE
+from irb6_hil.sim.settings import SimSettings
 from irb6_hil.task.runner import Phase, TaskRunner
 
 FloatArray = npt.NDArray[np.float64]
@@ -50,7 +50,7 @@ class SimTrace:
     phase: npt.NDArray[np.str_]
 
 
-def expected_duration_s(config: Irb6Config) -> float:
+def expected_duration_s(config: SimSettings) -> float:
     """An upper bound on how long the task can take, for preallocating the trace."""
     task = config.task
     approach = task.approach_max_distance_m / task.approach_speed_m_per_s
@@ -118,7 +118,7 @@ def _phases(changes: list[tuple[int, Phase]], cycles: int) -> npt.NDArray[np.str
     return phase
 
 
-def run_experiment(config: Irb6Config) -> SimTrace:
+def run_experiment(config: SimSettings) -> SimTrace:
     """Run the configured task on the Cartesian simulator and return every cycle's signals."""
     dt = 1.0 / config.runtime.rate_hz
     start = np.asarray(config.task.start_position_m, dtype=np.float64)
@@ -162,20 +162,20 @@ def run_experiment(config: Irb6Config) -> SimTrace:
     return _trace_from(buffer[:cycle], flag_buffer[:cycle], _phases(changes, cycle))
 
 
-def saturated_cycles(config: Irb6Config, force_n: FloatArray) -> npt.NDArray[np.bool_]:
+def saturated_cycles(config: SimSettings, force_n: FloatArray) -> npt.NDArray[np.bool_]:
     """Cycles at which a force channel of the simulated sensor sat at its count limit."""
     newtons_per_count = np.asarray(config.plant.sensor.full_scale_n) / JR3_COUNTS_FULL_SCALE
     counts = np.rint(force_n / newtons_per_count)
     return np.asarray(((counts >= COUNT_LIMIT - 1) | (counts <= -COUNT_LIMIT)).any(axis=1))
 
 
-def surface_normal(config: Irb6Config) -> tuple[float, float, float]:
+def surface_normal(config: SimSettings) -> tuple[float, float, float]:
     """The outward unit normal of the simulated surface (a plane rising along +y)."""
     angle = math.radians(config.plant.environment.incline_deg)
     return (0.0, -math.sin(angle), math.cos(angle))
 
 
-def experiment_metrics(config: Irb6Config, trace: SimTrace) -> PaperMetrics:
+def experiment_metrics(config: SimSettings, trace: SimTrace) -> PaperMetrics:
     """The paper metrics of a simulated run, from the force as a log would store it.
 
     Rounding the force to the log's resolution first (1 mN) makes ``analyze`` on the run's log

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pydantic import ValidationError, model_validator
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
-from irb6_hil.config import consistency
+from irb6_hil.composition import consistency
 from irb6_hil.config.base import Section
 from irb6_hil.control.config import ControllerConfig
 from irb6_hil.drivers.config import DriversConfig

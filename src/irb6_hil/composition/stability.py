@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from irb6_hil.config.schema import Irb6Config
+from irb6_hil.composition.schema import Irb6Config
 from irb6_hil.control.stability import (
     AxisLoop,
     LoopPlant,
