@@ -33,7 +33,7 @@ def make_device(root: Path, device: str = "0x3111", size: int = layout.CHANNEL_B
 
 def jr3_config(firmware: Path | None, **jr3: Any) -> Any:
     section = {"firmware_path": str(firmware) if firmware else None, **jr3}
-    return config_with({"force_sensor": "jr3", "actuator": "sim-daq", "jr3": section})
+    return config_with({"force_sensor": "jr3", "actuator": "sim-daq", "jr3": section}).drivers
 
 
 @pytest.fixture
@@ -51,7 +51,7 @@ def card(tmp_path: Path) -> Iterator[tuple[Path, EmulatedCard, VirtualClock]]:
     handle = (folder / "resource0").open("r+b")
     mapped = mmap.mmap(handle.fileno(), 0)
     clock = VirtualClock()
-    config = jr3_config(None).drivers
+    config = jr3_config(None)
     emulated = EmulatedCard(
         mapped, 1, config.jr3, SensorConfig(), QUIET, period_s=PERIOD, now_s=clock.monotonic
     )

@@ -42,7 +42,7 @@ devices, firmware, group = sys.argv[1:4]
 jr3 = {"firmware_path": firmware, "startup_timeout_s": 0.3, "offset_settle_s": 0,
        "poll_interval_s": 0.05, "pci": {"group": group}}
 config = config_with({"force_sensor": "jr3", "actuator": "sim-daq", "jr3": jr3})
-sensor = Jr3PciForceSensor(config, devices=__import__("pathlib").Path(devices))
+sensor = Jr3PciForceSensor(config.drivers, devices=__import__("pathlib").Path(devices))
 try:
     sensor.open()
     print(json.dumps({"error": None}))

@@ -17,7 +17,7 @@ import numpy as np
 import structlog
 
 from irb6_hil.drivers.base import ClockNs, FloatArray, ForceSample, ForceSensor
-from irb6_hil.drivers.config import Jr3Config
+from irb6_hil.drivers.config import DriversConfig, Jr3Config
 from irb6_hil.drivers.jr3 import layout
 from irb6_hil.drivers.jr3.card import STAND_IN_PROGRAM, EmulatedCard
 from irb6_hil.drivers.jr3.clock import StartupClock, SystemClock, VirtualClock
@@ -28,7 +28,6 @@ from irb6_hil.drivers.jr3.reader import Jr3Reader
 from irb6_hil.drivers.registry import Backend, DriverContext
 
 if TYPE_CHECKING:
-    from irb6_hil.drivers.settings import DriverSettings
     from irb6_hil.drivers.simulation import World
 
 FIRMWARE_KEY = "drivers.jr3.firmware_path"
@@ -70,8 +69,8 @@ class Jr3ForceSensor(ForceSensor):
 
     backend = "jr3"
 
-    def __init__(self, config: DriverSettings, clock_ns: ClockNs | None = None) -> None:
-        super().__init__(config.drivers.sensor, clock_ns)
+    def __init__(self, config: DriversConfig, clock_ns: ClockNs | None = None) -> None:
+        super().__init__(config.sensor, clock_ns)
         self._config = config
         self._reader: Jr3Reader | None = None
 
@@ -81,9 +80,9 @@ class Jr3ForceSensor(ForceSensor):
 
     def _open(self) -> None:
         memory, clock = self._acquire()
-        drivers = self._config.drivers
-        name = f"{self.backend}:{drivers.jr3.pci.sensor_channel}"
-        self._reader = Jr3Reader(memory, drivers.jr3, drivers.sensor, clock, self._clock, name=name)
+        config = self._config
+        name = f"{self.backend}:{config.jr3.pci.sensor_channel}"
+        self._reader = Jr3Reader(memory, config.jr3, config.sensor, clock, self._clock, name=name)
         self._reader.start()
         self._set_full_scale(self._reader.full_scale)
 
@@ -108,18 +107,17 @@ class Jr3MockForceSensor(Jr3ForceSensor):
 
     backend = "jr3-mock"
 
-    def __init__(self, config: DriverSettings, world: World) -> None:
+    def __init__(self, config: DriversConfig, world: World) -> None:
         super().__init__(config, world.clock_ns)
-        drivers = config.drivers
         self._world = world
         self.clock = VirtualClock()
         self._buffer = bytearray(layout.CHANNEL_BYTES)
         self.card = EmulatedCard(
             self._buffer,
             1,
-            drivers.jr3,
-            drivers.sensor,
-            drivers.sim,
+            config.jr3,
+            config.sensor,
+            config.sim,
             period_s=world.period_s,
             now_s=self.clock.monotonic,
         )
@@ -128,11 +126,11 @@ class Jr3MockForceSensor(Jr3ForceSensor):
         self.emulator = self.card.dsps[0]
 
     def _acquire(self) -> tuple[WordMemory, StartupClock]:
-        records = _firmware_records(self._config.drivers.jr3, STAND_IN_PROGRAM)
+        records = _firmware_records(self._config.jr3, STAND_IN_PROGRAM)
         self._world.add_listener(self._step)
         self.card.update(self._world)  # the sensor carries the plant's load from the start
         if records is not None:
-            _download(self._buffer, 1, records, self.clock, self._config.drivers.jr3.firmware_path)
+            _download(self._buffer, 1, records, self.clock, self._config.jr3.firmware_path)
         return self.memory, self.clock
 
     def _step(self, world: World) -> None:
@@ -148,12 +146,12 @@ class Jr3PciForceSensor(Jr3ForceSensor):
 
     def __init__(
         self,
-        config: DriverSettings,
+        config: DriversConfig,
         devices: Path = PCI_DEVICES,
         startup_clock: StartupClock | None = None,
     ) -> None:
         super().__init__(config)
-        pci = config.drivers.jr3.pci
+        pci = config.jr3.pci
         self._device = devices / pci.pci_address
         self._startup_clock = startup_clock or SystemClock()
         self._fd: int | None = None
@@ -161,7 +159,7 @@ class Jr3PciForceSensor(Jr3ForceSensor):
         self._memory: WordMemory | None = None
 
     def _acquire(self) -> tuple[WordMemory, StartupClock]:
-        jr3 = self._config.drivers.jr3
+        jr3 = self._config.jr3
         card = identify(self._device, jr3.pci)
         records = _firmware_records(jr3)  # a missing file fails before the card is touched
         resource = self._device / jr3.pci.resource
@@ -192,7 +190,7 @@ class Jr3Backend(Backend):
     @classmethod
     def force_sensor(cls, context: DriverContext) -> ForceSensor:
         """The loader and reader on the mapped PCI resource."""
-        return Jr3PciForceSensor(context.config)
+        return Jr3PciForceSensor(context.config.drivers)
 
 
 class Jr3MockBackend(Backend):
@@ -203,4 +201,4 @@ class Jr3MockBackend(Backend):
     @classmethod
     def force_sensor(cls, context: DriverContext) -> ForceSensor:
         """The loader and reader on the emulated card."""
-        return Jr3MockForceSensor(context.config, context.world())
+        return Jr3MockForceSensor(context.config.drivers, context.world())
