@@ -99,7 +99,10 @@ def _import(module_name: str, attribute: str, what: str) -> object:
 
 
 def load_simulation(config: DriverSettings, plant_factory: PlantFactory | None) -> Simulation:
-    """The simulation ``SIMULATION`` names, made for ``config`` (and a test's plant factory)."""
+    """The simulation ``SIMULATION`` names, made for ``config`` (and a test's plant factory).
+
+    ``config`` is handed on whole: the simulation reads the sections it needs beyond the
+    drivers' (the plant, the task's start pose), which the composed configuration has."""
     module_name, class_name = SIMULATION
     factory = _import(module_name, class_name, "the simulated world")
     if not callable(factory):
@@ -271,7 +274,10 @@ def open_drivers(
     simulation: Simulation | None = None,
 ) -> Drivers:
     """Open the hardware enable (inactive), the configured actuator and force sensor (may
-    block); DriverInitError on failure, with everything already opened closed again."""
+    block); DriverInitError on failure, with everything already opened closed again.
+
+    ``simulation`` makes the simulated world and the in-process bus peer, if a backend asks for
+    them; without one, the registry's ``SIMULATION`` is made with ``plant_factory``."""
     context = DriverContext(config, plant_factory, bus_factory, simulation)
     opened: list[Actuator | ForceSensor | HardwareEnable] = []
     try:

@@ -6,10 +6,11 @@ with these sections (the composed configuration is one, a test's stand-in anothe
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
-from irb6_hil.drivers.config import DriversConfig
-from irb6_hil.robot.config import RobotConfig
+if TYPE_CHECKING:  # names in annotations only: the drivers need not load the robot package
+    from irb6_hil.drivers.config import DriversConfig
+    from irb6_hil.robot.config import RobotConfig
 
 
 class CycleRate(Protocol):
