@@ -18,10 +18,12 @@ from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.offline import OfflineStepper
 
 
-def _record_run(config_dir: Path, directory: Path, faults: tuple[str, ...] = ()) -> Path:
+def _record_run(
+    config_dir: Path, directory: Path, faults: tuple[str, ...] = (), extra: tuple[str, ...] = ()
+) -> Path:
     """A paper flat run through the data path, with a stop and a restart in the middle."""
     cycle, stepper = open_offline_cycle(
-        config_dir / "paper-flat.yaml", [f"record.directory={directory}"], faults
+        config_dir / "paper-flat.yaml", [f"record.directory={directory}", *extra], faults
     )
     try:
         stepper.step()

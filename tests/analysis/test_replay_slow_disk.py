@@ -24,6 +24,7 @@ from irb6_hil.cli import main
 from irb6_hil.record.recorder import Recorder
 from irb6_hil.record.writer import BatchWriter
 
+QUEUE_10_S = ("record.queue_cycles=1200",)  # the smallest queue allowed, full in the task
 DISK_TIMEOUT_S = 60.0  # a hung test should fail, not hang CI
 
 
@@ -85,7 +86,7 @@ def test_offline_run_waits_for_a_hung_disk_and_replays_exactly(
         return wait_for_room(self, timeout_s)
 
     monkeypatch.setattr(Recorder, "wait_for_room", wait_and_give_the_disk_back)
-    run_dir = _record_run(config_dir, tmp_path / "run")
+    run_dir = _record_run(config_dir, tmp_path / "run", extra=QUEUE_10_S)
     monkeypatch.undo()
 
     assert waited == [1200], "the stepper never met a full queue"
@@ -117,7 +118,7 @@ def test_replay_names_the_cycles_a_recording_lost(
         return wait_for_room(self, timeout_s) if disk.back.is_set() else True
 
     monkeypatch.setattr(Recorder, "wait_for_room", wait_once_the_disk_is_back)
-    run_dir = _record_run(config_dir, tmp_path / "run")
+    run_dir = _record_run(config_dir, tmp_path / "run", extra=QUEUE_10_S)
     monkeypatch.undo()
 
     assert len(disk.lost) >= 10

@@ -138,7 +138,9 @@ def test_write_error_is_reported_and_recovered_from(run_dir: Path, on_loss: str)
     assert "recorder_open_failed" in events
     assert [p.name for p in written.files] == ["run-0001.mcap", "run-0003.mcap"]
     run = load_log(run_dir)
-    assert run.truncated  # run-0001 was given up without a footer
+    # run-0001 was given up without a footer: what it lost is in the gap records, and the run
+    # ends in run-0003, finished, so the run's tail is whole
+    assert not run.truncated
     assert run.cycles == stats["cycles_written"]
     assert sum(g.lost for g in run.gaps) == stats["cycles_lost"]
     assert {g.reason for g in run.gaps} == {"write_error"}

@@ -136,7 +136,9 @@ def test_a_killed_control_plane_stops_the_motion_is_replaced_and_loses_no_cycle(
     run = _one_run(tmp_path)
     cycles = _assert_every_cycle_once(run)
     assert cycles[0] == 0 and cycles[-1] >= lost[0]["cycle"]
-    assert len(list(run.glob("*.mcap"))) >= 2  # the new writer wrote a file of its own
+    # the new writer wrote a file of its own and rebuilt the dead one's unfinished file
+    assert (run / "run-0002.mcap").exists() and (run / "run-0001.repaired.mcap").exists()
+    assert not load_log(run).truncated
     stops = [e.message for e in load_log(run).events if e.name == "command"]
     assert any("control plane lost" in m for m in stops), stops
     assert code == 0, stderr[-3000:]

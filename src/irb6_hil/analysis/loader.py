@@ -89,7 +89,7 @@ class RunLog:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     attachments: list[tuple[str, str, bytes]] = field(default_factory=list)  # name, type, data
     channel_metadata: dict[str, dict[str, str]] = field(default_factory=dict)
-    truncated: bool = False  # some file had no footer (killed writer), or was repaired after that
+    truncated: bool = False  # the last file has no footer (killed writer), or was repaired
     t0_ns: int = 0
     flush_interval_s: float | None = None  # as recorded: the most log time a killed writer loses
 
@@ -285,6 +285,27 @@ def _order(scans: list[FileScan]) -> list[FileScan]:
     return ordered
 
 
+def _after(columns: Columns, last_ns: int | None) -> Columns:
+    """A file's cycles after the previous files' last one. A writer that takes over from a
+    killed one starts at what that one had made durable (record.ring); a chunk flushed in the
+    instant before the kill may be in both files."""
+    times = columns["log_time_ns"]
+    if last_ns is None or not times.size or times[0] > last_ns:
+        return columns
+    keep = times > last_ns
+    return {key: value[keep] for key, value in columns.items()}
+
+
+def _tail_cut(scans: list[FileScan]) -> bool:
+    """Whether the run's end is missing: its last file's writer was killed (the file is
+    unfinished, or repaired since). An unfinished file before the last one lost nothing: the
+    writer that followed it logged what it had not flushed, or a gap record says what is lost."""
+    if not scans:
+        return False
+    last = scans[-1]
+    return not last.complete or META_REPAIR in _run_metadata(last)
+
+
 def _concat(parts: list[npt.NDArray[Any]]) -> npt.NDArray[Any]:
     return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
@@ -295,8 +316,12 @@ def load_log(paths: PathLike | Sequence[PathLike], validate_crcs: bool = False) 
     scans = _order([scan_file(p, validate_crcs) for p in files])
     channels: dict[str, Columns] = {}
     pieces: dict[str, list[Columns]] = {}
+    last_time: dict[str, int] = {}
     for scan in scans:
-        for topic, columns in scan.columns.items():
+        for topic, in_file in scan.columns.items():
+            columns = _after(in_file, last_time.get(topic))
+            if columns["log_time_ns"].size:
+                last_time[topic] = int(columns["log_time_ns"][-1])
             pieces.setdefault(topic, []).append(columns)
     for topic, parts in pieces.items():
         channels[topic] = {k: _concat([p[k] for p in parts]) for k in parts[0]}
@@ -320,13 +345,14 @@ def load_log(paths: PathLike | Sequence[PathLike], validate_crcs: bool = False) 
         channels=channels,
         metadata=metadata,
         attachments=[(a.name, a.media_type, a.data) for a in scans[0].attachments],
-        truncated=any(not s.complete or META_REPAIR in _run_metadata(s) for s in scans),
+        truncated=_tail_cut(scans),
         t0_ns=t0,
         flush_interval_s=_float_or_none(metadata.get(META_RUN, {}).get(META_FLUSH)),
     )
+    earlier: set[tuple[int, bytes]] = set()  # events of the files before, by time and content
     for scan in scans:
         run.channel_metadata.update(scan.channel_metadata)
-        _sparse(run, scan)
+        _sparse(run, scan, earlier)
     return run
 
 
@@ -337,8 +363,15 @@ def _float_or_none(text: str | None) -> float | None:
         return None
 
 
-def _sparse(run: RunLog, scan: FileScan) -> None:
+def _sparse(run: RunLog, scan: FileScan, earlier: set[tuple[int, bytes]]) -> None:
+    """The file's events and gaps into ``run``; an event already in an earlier file (the
+    overlap of a writer that took over from a killed one, see ``_after``) is skipped."""
+    mine: set[tuple[int, bytes]] = set()
     for log_time, data in scan.sparse.get(EVENTS, []):
+        key = (log_time, bytes(data))
+        mine.add(key)
+        if key in earlier:
+            continue
         d = loads(data)
         run.events.append(LogEvent((log_time - run.t0_ns) * 1e-9, log_time, int(d.get("level", 0)),
                                    str(d.get("message", "")), str(d.get("name", "")),
@@ -348,3 +381,4 @@ def _sparse(run: RunLog, scan: FileScan) -> None:
         t = (log_time - run.t0_ns) * 1e-9
         first, last = int(d["first_cycle"]), int(d["last_cycle"])
         run.gaps.append(Gap(t, log_time, int(d["lost"]), first, last, str(d["reason"])))
+    earlier |= mine

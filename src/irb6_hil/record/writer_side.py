@@ -19,12 +19,14 @@ from pathlib import Path
 
 import structlog
 
+from irb6_hil.errors import Irb6Error
 from irb6_hil.record.codec import json_schema
 from irb6_hil.record.config import RecordConfig
 from irb6_hil.record.cycle_record import RecordLayout
 from irb6_hil.record.drain import RingDrainer
 from irb6_hil.record.live import LOOPBACK, LiveFeed, LiveViewError
 from irb6_hil.record.mcap_file import FileHeader, Opener, open_binary
+from irb6_hil.record.repair import repair
 from irb6_hil.record.ring import (
     LOSS,
     W_CYCLES_LOST,
@@ -100,6 +102,37 @@ class WriterSide:
             ring, self.writer, after_pass=self._pass_done, periodic=periodic, clock=clock
         )
         self._published_files = 0
+        # a writer that takes over continues the dead one's counters
+        h = ring.header
+        counters = (W_CYCLES_WRITTEN, W_CYCLES_LOST, W_ERRORS, W_EVENTS_WRITTEN, W_EVENTS_LOST)
+        self._base = {w: int(h[w]) if resume else 0 for w in counters}
+        self.repairing: threading.Thread | None = None
+        if resume:
+            self.repairing = self._repair_previous(
+                next_file_index(job.run_dir, job.config.file_prefix)
+            )
+
+    def _repair_previous(self, next_index: int) -> threading.Thread | None:
+        """Rebuild the dead writer's unfinished file (``X.repaired.mcap`` beside it, which the
+        loader and ``irb6-hil log`` read in its place), on a thread: the new file is written
+        meanwhile. The dead writer's unflushed cycles are in the new file."""
+        path = self._job.run_dir / f"{self._job.config.file_prefix}-{next_index - 1:04d}.mcap"
+        if next_index <= 1 or not path.exists():
+            return None
+
+        def run() -> None:
+            try:
+                result = repair(path)
+            except (OSError, Irb6Error) as err:
+                self._log.error("recorder_repair_failed", path=str(path), error=str(err))
+                return
+            if result.output is not None:
+                self._log.info("recorder_repaired", path=str(result.output),
+                               messages=result.messages, stopped=result.stopped)  # fmt: skip
+
+        thread = threading.Thread(target=run, name="irb6-repair", daemon=True)
+        thread.start()
+        return thread
 
     def _count_loss(self) -> None:
         self._ring.header[LOSS] += 1  # the loop trips on it with record.on_loss: stop
@@ -131,6 +164,8 @@ class WriterSide:
     def run(self, stop: threading.Event, gone: Callable[[], bool] = lambda: False) -> None:
         """Drain until the loop closes the ring (or is ``gone``), finish, report. Never raises."""
         self.drainer.run(stop, gone)
+        if self.repairing is not None:
+            self.repairing.join()
         if self.live is not None:
             self.live.close()
         self.publish()
@@ -155,13 +190,14 @@ class WriterSide:
         for path in w.files[self._published_files :]:
             ring.publish_file(int(path.stem.rsplit("-", 1)[1]))
         self._published_files = len(w.files)
-        if int(h[W_ERRORS]) != w.errors:
+        if int(h[W_ERRORS]) != self._base[W_ERRORS] + w.errors:
             ring.publish_error(w.last_error)
-        h[W_CYCLES_WRITTEN] = w.cycles_written
-        h[W_CYCLES_LOST] = w.cycles_lost
-        h[W_ERRORS] = w.errors
-        h[W_EVENTS_WRITTEN] = w.events_written
-        h[W_EVENTS_LOST] = w.events_lost
+        base = self._base
+        h[W_CYCLES_WRITTEN] = base[W_CYCLES_WRITTEN] + w.cycles_written
+        h[W_CYCLES_LOST] = base[W_CYCLES_LOST] + w.cycles_lost
+        h[W_ERRORS] = base[W_ERRORS] + w.errors
+        h[W_EVENTS_WRITTEN] = base[W_EVENTS_WRITTEN] + w.events_written
+        h[W_EVENTS_LOST] = base[W_EVENTS_LOST] + w.events_lost
         h[W_FILE_OPEN] = int(w.file is not None)
         live = self.live
         if live is not None:
