@@ -1,0 +1,182 @@
+"""Issue 22: the real data path, measured from outside the daemon.
+
+Every part runs `irb6-hil run` as a subprocess and measures it only through what a user has: the
+CLI, the control socket, the MCAP log (per-cycle wake-up latency and compute from the timing
+channel), process ids and /proc. So the same benchmark measures the daemon before and after the
+loop moves into a process of its own.
+
+1. **Beside cyclictest**: config/sim.yaml (sim-daq, the full safety pipeline, recording on, the
+   live view on a free port with nobody watching), the paper task started over the control socket,
+   then idle, for ``--seconds``; cyclictest at the same period (8333 us) and priority over the same
+   span. Wake-up latency p50/p99/max of both, compute p50/p99/max of the daemon.
+2. **Control plane flooded beside two CPU burners** (datapath_flood): interleaved windows, quiet
+   and flooded, each starting the paper task; per window skipped slots, wake-up p99, deadline trips,
+   and host stalls counted apart.
+3. **CAN on the cross-process test bus** (datapath_can): the strict bus peer in its own process on
+   python-can's udp_multicast bus on loopback, two burners, paper tasks back to back for
+   ``--can-seconds`` (default ``$BENCH_CAN_MINUTES`` minutes, else 10): false TPDO, sensor and
+   deadline trips, host stalls apart.
+
+    python -m benchmarks.bench_datapath [--parts 1,2,3] [--seconds 38] [--window-seconds 20]
+        [--windows 7] [--can-seconds 600] [--no-cyclictest]
+
+Results in benchmarks/results_datapath.md (one section per part; a part run alone keeps the
+others' sections).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from benchmarks import datapath_can, datapath_flood
+from benchmarks.datapath_results import (
+    command_line,
+    processes_text,
+    stamp,
+    table,
+    triple,
+    write_part,
+)
+from benchmarks.datapath_run import (
+    PRIORITY,
+    Cyclictest,
+    CyclictestSpan,
+    DataPathDaemon,
+    fifo_permitted,
+    free_port,
+    load_text,
+    percentiles_us,
+    timing_between,
+    would_trip,
+)
+
+WARM_UP_S = 1.0  # after ready: the first cycles' page faults and caches are not the steady state
+
+
+@dataclass
+class WakeupRun:
+    """Part 1's measurements."""
+
+    span: CyclictestSpan
+    timing: dict[str, Any]
+    trips: list[str]
+    status: dict[str, Any]
+    ids: dict[str, Any]
+    exit_code: int
+    load: str
+
+
+def run_wakeup(work: Path, seconds: int, *, cyclictest: bool, priority: int) -> WakeupRun:
+    """The daemon on sim.yaml, the paper task then idle, cyclictest over the same span."""
+    daemon = DataPathDaemon(work, {"record.live.port": str(free_port())})
+    try:
+        daemon.wait_ready()
+        time.sleep(WARM_UP_S)
+        meter = Cyclictest(seconds, work, enabled=cyclictest, priority=priority)
+        reply = daemon.request("start")
+        if not reply.get("ok"):
+            raise RuntimeError(f"the paper task did not start: {reply}")
+        span = meter.finish()
+        status = daemon.status()
+        ids = daemon.process_ids(status)
+        load = load_text()
+    finally:
+        code = daemon.stop()
+    log = daemon.log()
+    trips = [e.message for e in log.trips() if span.start_ns <= e.log_time_ns < span.end_ns]
+    timing = timing_between(log, span.start_ns, span.end_ns)
+    return WakeupRun(span, timing, trips, status, ids, code, load)
+
+
+def wakeup_text(run: WakeupRun, seconds: int) -> str:
+    """Part 1's section of the results file."""
+    timing, span = run.timing, run.span
+    wake, compute = percentiles_us(timing["wake_latency"]), percentiles_us(timing["compute"])
+    rows = [["daemon wake-up latency (MCAP timing channel)", triple(wake)]]
+    if span.run is not None:
+        ct = (span.run.p50_us, span.run.p99_us, span.run.max_us)
+        ratios = " / ".join(f"{d / max(c, 1.0):.2f}" for d, c in zip(wake, ct, strict=True))
+        rows += [["cyclictest wake-up latency", triple(ct)], ["ratio daemon / cyclictest", ratios]]
+    rows.append(["daemon per-cycle compute (MCAP timing channel)", triple(compute)])
+    rt = run.status["runtime"]["realtime"]
+    fifo = f"SCHED_FIFO priority {rt['priority']}" if rt["sched_fifo"] else "SCHED_FIFO REFUSED"
+    ct_text = f"`{span.run.command.split(' --json')[0]}`" if span.run else f"not run ({span.error})"
+    late = "-" if span.late is None else str(span.late)
+    lines = [
+        f"## Part 1: the data path beside cyclictest ({stamp()})",
+        "",
+        table(["measurement", "p50 / p99 / max (us)"], rows),
+        "",
+        f"- {command_line()}: `irb6-hil run --config config/sim.yaml` as a subprocess (sim-daq, "
+        "full safety pipeline, recording on, live view on a free port, nobody watching); the paper "
+        f"task started over the control socket at the span's start, then idle; span {seconds} s "
+        f"after ready + {WARM_UP_S:g} s.",
+        f"- Daemon: {fifo}, mlockall {rt['mlockall']}, GC frozen {rt['gc_frozen']}; "
+        f"{timing['cycle'].size} cycles in the span, {int(timing['skipped'].sum())} slots skipped, "
+        f"{int(timing['overrun'].sum())} late cycles, {would_trip(timing)} deadline trips by the "
+        f"default limit, trips logged: {run.trips or 'none'}; exit code after SIGTERM "
+        f"{run.exit_code}.",
+        f"- cyclictest: {ct_text}; wake-ups a period late or more: {late}.",
+        f"- Host: load average {run.load} (1 / 5 / 15 min) at the end; hypervisor steal in the "
+        f"span {span.steal_s:.2f} s (all vCPUs).",
+        f"- Processes: {processes_text(run.ids)}.",
+        "- Daemon latency: wake-up minus the slot's deadline per cycle, percentiles over the "
+        "cycles whose deadline lies in cyclictest's span (numpy, linear); cyclictest's from its "
+        "1 us histogram.",
+    ]
+    return "\n".join(lines)
+
+
+def _can_seconds(value: float | None) -> float:
+    if value is not None:
+        return value
+    return 60.0 * float(os.environ.get("BENCH_CAN_MINUTES", "10"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the parts asked for, print each section, write benchmarks/results_datapath.md."""
+    parser = argparse.ArgumentParser(prog="bench_datapath", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--parts", default="1,2,3", help="which parts, e.g. 1,3")
+    parser.add_argument("--seconds", type=int, default=38, help="part 1's span")
+    parser.add_argument("--window-seconds", type=int, default=20, help="part 2's windows")
+    parser.add_argument("--windows", type=int, default=7, help="part 2: quiet, flooded, ...")
+    parser.add_argument(
+        "--can-seconds", type=float, help="part 3's length (default $BENCH_CAN_MINUTES or 10 min)"
+    )
+    parser.add_argument("--no-cyclictest", action="store_true")
+    args = parser.parse_args(argv)
+    parts = {int(p) for p in args.parts.split(",") if p.strip()}
+    cyclictest = not args.no_cyclictest
+    priority = PRIORITY if fifo_permitted() else 0
+    if priority == 0:
+        print("SCHED_FIFO is refused here: cyclictest runs at SCHED_OTHER, the daemon warns")
+    with tempfile.TemporaryDirectory(prefix="irb6-bench-datapath-") as tmp:
+        work = Path(tmp)
+        if 1 in parts:
+            run = run_wakeup(work / "p1", args.seconds, cyclictest=cyclictest, priority=priority)
+            _write(1, wakeup_text(run, args.seconds))
+        if 2 in parts:
+            windows = datapath_flood.run(
+                work / "p2", args.window_seconds, args.windows, cyclictest, priority
+            )
+            _write(2, datapath_flood.section(windows, args.window_seconds))
+        if 3 in parts:
+            result = datapath_can.run(work / "p3", _can_seconds(args.can_seconds), cyclictest)
+            _write(3, datapath_can.section(result))
+    return 0
+
+
+def _write(number: int, text: str) -> None:
+    print(text, flush=True)
+    write_part(number, text)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

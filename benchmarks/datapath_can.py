@@ -1,0 +1,195 @@
+"""bench_datapath part 3: the CAN data path on the cross-process test bus beside two CPU burners.
+
+The strict bus peer (`irb6-hil sim-peer --strict`: CiA 402 drives, the force sensor and the plant)
+runs in its own process on python-can's udp_multicast bus on loopback; the daemon (`irb6-hil run`,
+config/socketcan.yaml on that bus) in another, with the robot's CAN timing where the test config
+relaxes it: read() waits only the feedback time derived from the bus (not the lock-step 2 s), each
+drive's consumer heartbeat 200 ms and RPDO deadline 3 periods, the deadline limit at its defaults.
+The plant's time still advances per SYNC (``clock: sync``), as every peer run does. Two processes
+spin at SCHED_OTHER throughout. The benchmark starts the paper task whenever the daemon is idle,
+resets a fault (``recover`` first after a force trip) and counts every trip the log records: a
+false TPDO trip (``no TPDO for N cycles``), a sensor trip (stale or faulted sample), a deadline
+trip. Nothing here injects a fault, so every trip is a false one.
+
+Host stalls are counted apart: cyclictest at the loop's period and priority runs in back-to-back
+spans of ``SPAN_S``, and each span's steal time is read from /proc/stat; a trip in a span (or
+the span before it) where cyclictest woke a period late or steal reached 0.1 s is explained.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tests.sim.peer_processes import Peer, udp_multicast_skip_reason
+
+from benchmarks.datapath_results import command_line, processes_text, stamp, table, triple
+from benchmarks.datapath_run import (
+    REPO,
+    Burners,
+    Cyclictest,
+    CyclictestSpan,
+    DataPathDaemon,
+    fifo_permitted,
+    load_text,
+    percentiles_us,
+)
+from irb6_hil.analysis.loader import LogEvent, RunLog
+from irb6_hil.drivers.can.bus import loopback_channel
+from irb6_hil.record.signals import TIMING
+from irb6_hil.safety.reasons import DEADLINE_MISS, FORCE_REASONS, SENSOR_FAULT, SENSOR_STALE
+
+CAN_CONFIG = REPO / "config" / "socketcan.yaml"
+SPAN_S = 10  # cyclictest's spans: a trip is matched with the host stalls of its span
+POLL_S = 0.5  # how often the benchmark looks at the daemon's state (one status request)
+
+
+def robot_timing(channel: str) -> dict[str, str]:
+    """config/socketcan.yaml on the udp_multicast bus with the robot's CAN timing."""
+    return {
+        "drivers.actuator": "can",
+        "drivers.force_sensor": "can",
+        "drivers.can.interface": "udp_multicast",
+        "drivers.can.channel": channel,
+        "drivers.can.feedback_timeout_s": "null",  # derived from the bus, as on the robot
+        "drivers.can.consumer_heartbeat_ms": "200",
+        "drivers.can.rpdo_deadline_periods": "3",
+        "safety.deadline_miss_trip_count": "3",
+        "safety.deadline_skipped_trip_slots": "12",
+    }
+
+
+@dataclass
+class CanRun:
+    """What part 3 counted (``skipped``: why it did not run)."""
+
+    seconds: float
+    spans: list[CyclictestSpan]
+    log: RunLog | None
+    status: dict[str, Any]
+    ids: dict[str, Any]
+    actions: Counter[str]
+    exit_code: int
+    load: str
+    skipped: str = ""
+
+
+def _step(daemon: DataPathDaemon, actions: Counter[str]) -> None:
+    """Start a task when idle; after a trip, recover (force trips) or reset."""
+    status = daemon.status()
+    state = status["state"]
+    if state == "IDLE":
+        actions["start " + ("ok" if daemon.request("start").get("ok") else "refused")] += 1
+    elif state == "FAULT":
+        last = status["safety"]["last_trip"] or {}
+        if last.get("reason") in FORCE_REASONS and status["phase"] != "recover":
+            actions["recover"] += int(bool(daemon.request("recover").get("ok")))
+        actions["reset " + ("ok" if daemon.request("reset").get("ok") else "refused")] += 1
+
+
+def _drive(daemon: DataPathDaemon, seconds: float, work: Path, cyclictest: bool) -> Any:
+    """Tasks back to back for ``seconds``, cyclictest in spans beside them."""
+    actions: Counter[str] = Counter()
+    spans: list[CyclictestSpan] = []
+    priority = 80 if fifo_permitted() else 0
+    end = time.monotonic() + seconds
+    while (left := end - time.monotonic()) >= 1.0:
+        meter = Cyclictest(min(SPAN_S, int(left)), work, enabled=cyclictest, priority=priority)
+        span_end = time.monotonic() + meter.seconds
+        while time.monotonic() < span_end:
+            _step(daemon, actions)
+            time.sleep(POLL_S)  # the benchmark's own pace, not a wait for the daemon
+        spans.append(meter.finish())
+    return spans, actions
+
+
+def run(work: Path, seconds: float, cyclictest: bool) -> CanRun:
+    """The peer, the daemon and two burners for ``seconds``."""
+    reason = udp_multicast_skip_reason()
+    if reason:
+        print(f"part 3 not run: {reason}")
+        return CanRun(seconds, [], None, {}, {}, Counter(), 0, load_text(), reason)
+    channel = loopback_channel()
+    peer = Peer(channel)
+    try:
+        daemon = DataPathDaemon(work, robot_timing(channel), config=CAN_CONFIG)
+        try:
+            daemon.wait_ready()
+            with Burners(2, seconds + 120):
+                spans, actions = _drive(daemon, seconds, work, cyclictest)
+            status = daemon.status()
+            ids, load = daemon.process_ids(status), load_text()
+        finally:
+            code = daemon.stop()
+    finally:
+        peer.stop()
+    return CanRun(seconds, spans, daemon.log(), status, ids, actions, code, load)
+
+
+def kind(trip: LogEvent) -> str:
+    """What a logged trip was: tpdo, sensor, deadline or its reason."""
+    reason = trip.message.split(" ", 1)[0]
+    if "no TPDO" in trip.message:
+        return "tpdo"
+    if reason in (SENSOR_STALE, SENSOR_FAULT):
+        return "sensor"
+    return "deadline" if reason == DEADLINE_MISS else reason
+
+
+def explained(trip: LogEvent, spans: list[CyclictestSpan]) -> bool:
+    """A host stall in the trip's span or the one before it."""
+    for index, span in enumerate(spans):
+        if span.start_ns <= trip.log_time_ns < span.end_ns:
+            return span.host_stall or (index > 0 and spans[index - 1].host_stall)
+    return False  # between spans (a few ms each): no host stall was measured there
+
+
+def _trip_rows(run: CanRun) -> list[list[str]]:
+    assert run.log is not None
+    counts: Counter[str] = Counter()
+    unexplained: Counter[str] = Counter()
+    for trip in run.log.trips():
+        counts[kind(trip)] += 1
+        unexplained[kind(trip)] += int(not explained(trip, run.spans))
+    names = ["tpdo", "sensor", "deadline", *sorted(set(counts) - {"tpdo", "sensor", "deadline"})]
+    return [[name, str(counts[name]), str(unexplained[name]), "0"] for name in names]
+
+
+def section(run: CanRun) -> str:
+    """Part 3's section of the results file."""
+    head = f"## Part 3: CAN on the cross-process test bus, two burners ({stamp()})"
+    if run.log is None:
+        return f"{head}\n\nNot run: {run.skipped}."
+    timing = run.log.channels[TIMING]
+    stalls = [s for s in run.spans if s.host_stall]
+    late = [s.late for s in run.spans if s.late is not None]
+    trips = run.log.trips()
+    rows = _trip_rows(run)
+    unexplained = sum(int(row[2]) for row in rows)
+    first = "; ".join(f"{t.t:.1f} s {t.message}" for t in trips[:5]) or "none"
+    lines = [
+        head,
+        "",
+        table(["false trips", "logged", "not explained by a host stall", "target"], rows),
+        "",
+        f"- Target: 0 trips not explained by a host stall: {unexplained}: "
+        + ("met" if unexplained == 0 else "**missed**")
+        + f". First trips (time since the log's first cycle): {first}.",
+        f"- {command_line()}: {run.seconds:.0f} s, {run.log.cycles} cycles logged, "
+        f"{int(timing['skipped'].sum())} slots skipped; wake-up p50 / p99 / max "
+        f"{triple(percentiles_us(timing['wake_latency']))} us, compute "
+        f"{triple(percentiles_us(timing['compute']))} us (whole run, MCAP timing channel); "
+        f"benchmark actions {dict(sorted(run.actions.items()))}; trips by reason in the final "
+        f"status {run.status['safety']['trips_by_reason']}; exit code after SIGTERM "
+        f"{run.exit_code}.",
+        f"- Host stalls: {len(stalls)} of {len(run.spans)} cyclictest spans of {SPAN_S} s had one; "
+        f"cyclictest wake-ups a period late: {sum(late)} in all; steal "
+        f"{sum(s.steal_s for s in run.spans):.2f} s in all. Load average {run.load} at the end.",
+        f"- Daemon: {robot_timing('<channel>')}; the peer `irb6-hil sim-peer --strict` in its "
+        "own process.",
+        f"- Processes: {processes_text(run.ids)}.",
+    ]
+    return "\n".join(lines)
