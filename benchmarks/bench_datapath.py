@@ -150,6 +150,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--can-seconds", type=float, help="part 3's length (default $BENCH_CAN_MINUTES or 10 min)"
     )
+    parser.add_argument(
+        "--peer-priority",
+        type=int,
+        default=datapath_can.PEER_PRIORITY,
+        help="part 3: the bus peer's SCHED_FIFO priority (0: SCHED_OTHER, beside the burners)",
+    )
     parser.add_argument("--no-cyclictest", action="store_true")
     args = parser.parse_args(argv)
     parts = {int(p) for p in args.parts.split(",") if p.strip()}
@@ -168,7 +174,9 @@ def main(argv: list[str] | None = None) -> int:
             )
             _write(2, datapath_flood.section(windows, args.window_seconds))
         if 3 in parts:
-            result = datapath_can.run(work / "p3", _can_seconds(args.can_seconds), cyclictest)
+            result = datapath_can.run(
+                work / "p3", _can_seconds(args.can_seconds), cyclictest, args.peer_priority
+            )
             _write(3, datapath_can.section(result))
     return 0
 

@@ -6,10 +6,15 @@ config/socketcan.yaml on that bus) in another, with the robot's CAN timing where
 relaxes it: read() waits only the feedback time derived from the bus (not the lock-step 2 s), each
 drive's consumer heartbeat 200 ms and RPDO deadline 3 periods, the deadline limit at its defaults.
 The plant's time still advances per SYNC (``clock: sync``), as every peer run does. Two processes
-spin at SCHED_OTHER throughout. The benchmark starts the paper task whenever the daemon is idle,
-resets a fault (``recover`` first after a force trip) and counts every trip the log records: a
-false TPDO trip (``no TPDO for N cycles``), a sensor trip (stale or faulted sample), a deadline
-trip. Nothing here injects a fault, so every trip is a false one.
+spin at SCHED_OTHER throughout. The peer's threads are raised to SCHED_FIFO 70, below the loop's
+80, by default: real drives are other hardware that no burner slows, and a starved peer's late
+TPDOs would be counted against the daemon (``--peer-priority 0`` leaves it SCHED_OTHER).
+
+The benchmark starts the paper task whenever the daemon is idle, resets a fault (``recover``
+first after a force trip) and counts every trip the log records: a false TPDO trip (``no TPDO
+for N cycles``), a sensor trip (stale or faulted sample), a deadline trip, a drive's RPDO
+deadline (EMCY 0x8250: the daemon's setpoint came too late for the drive). Nothing here injects
+a fault, so every trip is a false one.
 
 Host stalls are counted apart: cyclictest at the loop's period and priority runs in back-to-back
 spans of ``SPAN_S``, and each span's steal time is read from /proc/stat; a trip in a span (or
@@ -18,6 +23,8 @@ the span before it) where cyclictest woke a period late or steal reached 0.1 s i
 
 from __future__ import annotations
 
+import os
+import re
 import time
 from collections import Counter
 from dataclasses import dataclass
@@ -45,6 +52,18 @@ from irb6_hil.safety.reasons import DEADLINE_MISS, FORCE_REASONS, SENSOR_FAULT, 
 CAN_CONFIG = REPO / "config" / "socketcan.yaml"
 SPAN_S = 10  # cyclictest's spans: a trip is matched with the host stalls of its span
 POLL_S = 0.5  # how often the benchmark looks at the daemon's state (one status request)
+PEER_PRIORITY = 70  # below the loop's 80: the drives are other hardware, not the burners' prey
+
+
+def raise_peer(pid: int, priority: int) -> int:
+    """Every thread of the peer process to SCHED_FIFO ``priority`` (0: leave it SCHED_OTHER), so
+    that the burners delay the daemon, not the drives; how many threads were set."""
+    if priority <= 0:
+        return 0
+    tids = [int(t.name) for t in Path(f"/proc/{pid}/task").iterdir()]
+    for tid in tids:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    return len(tids)
 
 
 def robot_timing(channel: str) -> dict[str, str]:
@@ -74,6 +93,7 @@ class CanRun:
     actions: Counter[str]
     exit_code: int
     load: str
+    peer: str = ""  # how the peer was scheduled
     skipped: str = ""
 
 
@@ -106,15 +126,19 @@ def _drive(daemon: DataPathDaemon, seconds: float, work: Path, cyclictest: bool)
     return spans, actions
 
 
-def run(work: Path, seconds: float, cyclictest: bool) -> CanRun:
+def run(work: Path, seconds: float, cyclictest: bool, peer_priority: int) -> CanRun:
     """The peer, the daemon and two burners for ``seconds``."""
     reason = udp_multicast_skip_reason()
     if reason:
         print(f"part 3 not run: {reason}")
-        return CanRun(seconds, [], None, {}, {}, Counter(), 0, load_text(), reason)
+        return CanRun(seconds, [], None, {}, {}, Counter(), 0, load_text(), skipped=reason)
     channel = loopback_channel()
     peer = Peer(channel)
     try:
+        if not fifo_permitted():
+            peer_priority = 0
+        threads = raise_peer(peer.process.pid, peer_priority)
+        how = f"SCHED_FIFO {peer_priority} ({threads} threads)" if threads else "SCHED_OTHER"
         daemon = DataPathDaemon(work, robot_timing(channel), config=CAN_CONFIG)
         try:
             daemon.wait_ready()
@@ -126,14 +150,17 @@ def run(work: Path, seconds: float, cyclictest: bool) -> CanRun:
             code = daemon.stop()
     finally:
         peer.stop()
-    return CanRun(seconds, spans, daemon.log(), status, ids, actions, code, load)
+    return CanRun(seconds, spans, daemon.log(), status, ids, actions, code, load, how)
 
 
 def kind(trip: LogEvent) -> str:
-    """What a logged trip was: tpdo, sensor, deadline or its reason."""
+    """What a logged trip was: tpdo, rpdo deadline (a drive's EMCY 0x8250, CiA 301: it saw no
+    RPDO within its 0x1400:05 event timer), sensor, deadline or its reason."""
     reason = trip.message.split(" ", 1)[0]
     if "no TPDO" in trip.message:
         return "tpdo"
+    if "EMCY 0x8250" in trip.message:
+        return "rpdo deadline (drive EMCY 0x8250)"
     if reason in (SENSOR_STALE, SENSOR_FAULT):
         return "sensor"
     return "deadline" if reason == DEADLINE_MISS else reason
@@ -147,6 +174,12 @@ def explained(trip: LogEvent, spans: list[CyclictestSpan]) -> bool:
     return False  # between spans (a few ms each): no host stall was measured there
 
 
+def _messages(trips: list[LogEvent]) -> str:
+    """Distinct trip messages (node numbers folded) with their counts, most frequent first."""
+    folded = Counter(re.sub(r"node \d+", "node N", t.message.split(": ", 1)[-1]) for t in trips)
+    return "; ".join(f"{n}x {m}" for m, n in folded.most_common(8)) or "none"
+
+
 def _trip_rows(run: CanRun) -> list[list[str]]:
     assert run.log is not None
     counts: Counter[str] = Counter()
@@ -154,7 +187,8 @@ def _trip_rows(run: CanRun) -> list[list[str]]:
     for trip in run.log.trips():
         counts[kind(trip)] += 1
         unexplained[kind(trip)] += int(not explained(trip, run.spans))
-    names = ["tpdo", "sensor", "deadline", *sorted(set(counts) - {"tpdo", "sensor", "deadline"})]
+    known = ["tpdo", "sensor", "deadline", "rpdo deadline (drive EMCY 0x8250)"]
+    names = [*known, *sorted(set(counts) - set(known))]
     return [[name, str(counts[name]), str(unexplained[name]), "0"] for name in names]
 
 
@@ -188,8 +222,9 @@ def section(run: CanRun) -> str:
         f"- Host stalls: {len(stalls)} of {len(run.spans)} cyclictest spans of {SPAN_S} s had one; "
         f"cyclictest wake-ups a period late: {sum(late)} in all; steal "
         f"{sum(s.steal_s for s in run.spans):.2f} s in all. Load average {run.load} at the end.",
+        f"- Trip messages: {_messages(trips)}.",
         f"- Daemon: {robot_timing('<channel>')}; the peer `irb6-hil sim-peer --strict` in its "
-        "own process.",
+        f"own process, {run.peer}.",
         f"- Processes: {processes_text(run.ids)}.",
     ]
     return "\n".join(lines)

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from benchmarks.bench_socket import ALIAS_BOMB, _flood, _tricklers
+from benchmarks.bench_socket import ALIAS_BOMB, _send_all, _tricklers
 from benchmarks.datapath_results import command_line, processes_text, stamp, table, triple
 from benchmarks.datapath_run import (
     Burners,
@@ -45,6 +45,28 @@ from benchmarks.datapath_run import (
 P99_RATIO = 1.2  # issue 22: flooded wake-up p99 within this of the quiet windows' median p99
 CONNECT_S = 0.5  # the flood process imports and connects before the window opens
 BOMB_LINE = json.dumps({"cmd": "start", "task": {"name": "bomb.yaml", "yaml": ALIAS_BOMB}})
+
+
+def _status_pipeline(path: str, counts: dict[str, int], stop: threading.Event) -> None:
+    """10,000 status requests written at once on one connection, again when it closes; counts
+    the replies read (``sent``: reply lines) and OSErrors."""
+    while not stop.is_set():
+        try:
+            with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as sock:
+                sock.settimeout(1.0)
+                sock.connect(path)
+                payload = b'{"cmd":"status"}\n' * 10_000
+                threading.Thread(target=_send_all, args=(sock, payload), daemon=True).start()
+                while not stop.is_set():
+                    try:
+                        chunk = sock.recv(65536)
+                    except TimeoutError:
+                        continue
+                    if not chunk:
+                        break
+                    counts["sent"] += chunk.count(b"\n")
+        except OSError:
+            counts["errors"] += 1
 
 
 def _alias_bombs(path: str, counts: dict[str, int], stop: threading.Event) -> None:
@@ -67,7 +89,7 @@ def flooder(path: str, stop: Any, result: Any) -> None:
     """The flood process: the three clients until ``stop`` is set; their counts into ``result``."""
     own = {name: {"sent": 0, "errors": 0} for name in ("status", "bombs", "tricklers")}
     flag = threading.Event()
-    targets = {"status": _flood, "bombs": _alias_bombs, "tricklers": _tricklers}
+    targets = {"status": _status_pipeline, "bombs": _alias_bombs, "tricklers": _tricklers}
     threads = [
         threading.Thread(target=targets[name], args=(path, own[name], flag), daemon=True)
         for name in own
@@ -217,8 +239,8 @@ def section(run: FloodRun, seconds: int) -> str:
         f"after SIGTERM {run.exit_code}.",
         "- Flooded: one process sending 10,000 pipelined status requests per connection, start "
         "requests with the 340-byte alias bomb as task text, ten one-byte trickling clients "
-        "(status / bombs / tricklers: connections or rounds sent / OSErrors), and two spinning "
-        "processes (SCHED_OTHER).",
+        "(requests: status replies read, bomb requests answered, trickling connections opened "
+        "/ OSErrors of each), and two spinning processes (SCHED_OTHER).",
         "- Trips: safety trips logged in the window's span (MCAP events); unexplained: in a "
         "window without 0.1 s of steal or a cyclictest wake-up a period late. 'limit would "
         "raise': the default deadline limit (3 late cycles in a row or a 12-slot stall) applied "
