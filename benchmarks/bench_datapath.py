@@ -37,6 +37,7 @@ from typing import Any
 
 from benchmarks import datapath_can, datapath_flood
 from benchmarks.datapath_results import (
+    RESULTS,
     command_line,
     processes_text,
     stamp,
@@ -157,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         help="part 3: the bus peer's SCHED_FIFO priority (0: SCHED_OTHER, beside the burners)",
     )
     parser.add_argument("--no-cyclictest", action="store_true")
+    parser.add_argument("--out", type=Path, default=RESULTS, help="the results file")
     args = parser.parse_args(argv)
     parts = {int(p) for p in args.parts.split(",") if p.strip()}
     cyclictest = not args.no_cyclictest
@@ -167,23 +169,23 @@ def main(argv: list[str] | None = None) -> int:
         work = Path(tmp)
         if 1 in parts:
             run = run_wakeup(work / "p1", args.seconds, cyclictest=cyclictest, priority=priority)
-            _write(1, wakeup_text(run, args.seconds))
+            _write(1, wakeup_text(run, args.seconds), args.out)
         if 2 in parts:
             windows = datapath_flood.run(
                 work / "p2", args.window_seconds, args.windows, cyclictest, priority
             )
-            _write(2, datapath_flood.section(windows, args.window_seconds))
+            _write(2, datapath_flood.section(windows, args.window_seconds), args.out)
         if 3 in parts:
             result = datapath_can.run(
                 work / "p3", _can_seconds(args.can_seconds), cyclictest, args.peer_priority
             )
-            _write(3, datapath_can.section(result))
+            _write(3, datapath_can.section(result), args.out)
     return 0
 
 
-def _write(number: int, text: str) -> None:
+def _write(number: int, text: str, path: Path) -> None:
     print(text, flush=True)
-    write_part(number, text)
+    write_part(number, text, path)
 
 
 if __name__ == "__main__":

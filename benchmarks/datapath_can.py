@@ -97,17 +97,25 @@ class CanRun:
     skipped: str = ""
 
 
+def _outcome(cmd: str, reply: dict[str, Any]) -> str:
+    """``start ok``, or ``start refused (<why>)`` with node numbers folded."""
+    if reply.get("ok"):
+        return f"{cmd} ok"
+    why = re.sub(r"node \d+", "node N", str(reply.get("error", "")))[:80]
+    return f"{cmd} refused ({why})"
+
+
 def _step(daemon: DataPathDaemon, actions: Counter[str]) -> None:
     """Start a task when idle; after a trip, recover (force trips) or reset."""
     status = daemon.status()
     state = status["state"]
     if state == "IDLE":
-        actions["start " + ("ok" if daemon.request("start").get("ok") else "refused")] += 1
+        actions[_outcome("start", daemon.request("start"))] += 1
     elif state == "FAULT":
         last = status["safety"]["last_trip"] or {}
         if last.get("reason") in FORCE_REASONS and status["phase"] != "recover":
-            actions["recover"] += int(bool(daemon.request("recover").get("ok")))
-        actions["reset " + ("ok" if daemon.request("reset").get("ok") else "refused")] += 1
+            actions[_outcome("recover", daemon.request("recover"))] += 1
+        actions[_outcome("reset", daemon.request("reset"))] += 1
 
 
 def _drive(daemon: DataPathDaemon, seconds: float, work: Path, cyclictest: bool) -> Any:
