@@ -55,6 +55,7 @@ from benchmarks.datapath_run import (
     load_text,
     percentiles_us,
     timing_between,
+    wake_latency_slept_ns,
     would_trip,
 )
 
@@ -99,13 +100,20 @@ def run_wakeup(work: Path, seconds: int, *, cyclictest: bool, priority: int) -> 
 def wakeup_text(run: WakeupRun, seconds: int) -> str:
     """Part 1's section of the results file."""
     timing, span = run.timing, run.span
-    wake, compute = percentiles_us(timing["wake_latency"]), percentiles_us(timing["compute"])
-    rows = [["daemon wake-up latency (MCAP timing channel)", triple(wake)]]
+    compute = percentiles_us(timing["compute"])
+    wake = percentiles_us(wake_latency_slept_ns(timing))
+    rows = [
+        ["daemon wake-up latency, against the slot slept for (cyclictest's measure)", triple(wake)],
+        [
+            "daemon wake-up latency, against the slot run (the log's wake_latency field)",
+            triple(percentiles_us(timing["wake_latency"])),
+        ],
+    ]
     if span.run is not None:
         ct = (span.run.p50_us, span.run.p99_us, span.run.max_us)
         ratios = " / ".join(f"{d / max(c, 1.0):.2f}" for d, c in zip(wake, ct, strict=True))
         rows += [["cyclictest wake-up latency", triple(ct)], ["ratio daemon / cyclictest", ratios]]
-    rows.append(["daemon per-cycle compute (MCAP timing channel)", triple(compute)])
+    rows.append(["daemon per-cycle compute (the log's compute field)", triple(compute)])
     rt = run.status["runtime"]["realtime"]
     fifo = f"SCHED_FIFO priority {rt['priority']}" if rt["sched_fifo"] else "SCHED_FIFO REFUSED"
     ct_text = f"`{span.run.command.split(' --json')[0]}`" if span.run else f"not run ({span.error})"
@@ -128,9 +136,11 @@ def wakeup_text(run: WakeupRun, seconds: int) -> str:
         f"- Host: load average {run.load} (1 / 5 / 15 min) at the end; hypervisor steal in the "
         f"span {span.steal_s:.2f} s (all vCPUs).",
         f"- Processes: {processes_text(run.ids)}.",
-        "- Daemon latency: wake-up minus the slot's deadline per cycle, percentiles over the "
-        "cycles whose deadline lies in cyclictest's span (numpy, linear); cyclictest's from its "
-        "1 us histogram.",
+        "- Daemon latency: per cycle from the MCAP timing channel, over the cycles whose "
+        "deadline lies in cyclictest's span (numpy percentiles, linear). The log's field is "
+        "wake-up minus the deadline of the slot the cycle ran, so a wake-up a period late shows "
+        "as skipped slots; against the slot slept for (the first slot after the previous "
+        "cycle's logged end) it is what cyclictest measures (its 1 us histogram).",
     ]
     return "\n".join(lines)
 

@@ -43,6 +43,7 @@ from benchmarks.datapath_run import (
     fifo_permitted,
     load_text,
     percentiles_us,
+    wake_latency_slept_ns,
 )
 from irb6_hil.analysis.loader import LogEvent, RunLog
 from irb6_hil.drivers.can.bus import loopback_channel
@@ -222,7 +223,8 @@ def section(run: CanRun) -> str:
         + f". First trips (time since the log's first cycle): {first}.",
         f"- {command_line()}: {run.seconds:.0f} s, {run.log.cycles} cycles logged, "
         f"{int(timing['skipped'].sum())} slots skipped; wake-up p50 / p99 / max "
-        f"{triple(percentiles_us(timing['wake_latency']))} us, compute "
+        f"{triple(percentiles_us(wake_latency_slept_ns(timing)))} us (against the slot slept "
+        "for), compute "
         f"{triple(percentiles_us(timing['compute']))} us (whole run, MCAP timing channel); "
         f"benchmark actions {dict(sorted(run.actions.items()))}; trips by reason in the final "
         f"status {run.status['safety']['trips_by_reason']}; exit code after SIGTERM "

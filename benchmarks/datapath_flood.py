@@ -39,11 +39,12 @@ from benchmarks.datapath_run import (
     load_text,
     percentiles_us,
     timing_between,
+    wake_latency_slept_ns,
     would_trip,
 )
 
 P99_RATIO = 1.2  # issue 22: flooded wake-up p99 within this of the quiet windows' median p99
-CONNECT_S = 0.5  # the flood process imports and connects before the window opens
+CONNECT_S = 0.5  # the flood's clients connect before the window opens
 BOMB_LINE = json.dumps({"cmd": "start", "task": {"name": "bomb.yaml", "yaml": ALIAS_BOMB}})
 
 
@@ -85,8 +86,9 @@ def _alias_bombs(path: str, counts: dict[str, int], stop: threading.Event) -> No
             counts["errors"] += 1
 
 
-def flooder(path: str, stop: Any, result: Any) -> None:
-    """The flood process: the three clients until ``stop`` is set; their counts into ``result``."""
+def flooder(path: str, ready: Any, stop: Any, result: Any) -> None:
+    """The flood process: the three clients (``ready`` set once they run) until ``stop`` is set;
+    their counts into ``result``."""
     own = {name: {"sent": 0, "errors": 0} for name in ("status", "bombs", "tricklers")}
     flag = threading.Event()
     targets = {"status": _status_pipeline, "bombs": _alias_bombs, "tricklers": _tricklers}
@@ -96,6 +98,7 @@ def flooder(path: str, stop: Any, result: Any) -> None:
     ]
     for thread in threads:
         thread.start()
+    ready.set()
     stop.wait()
     flag.set()
     for thread in threads:
@@ -141,11 +144,13 @@ def _window(daemon: DataPathDaemon, flooded: bool, seconds: int, work: Path, **k
         span = Cyclictest(seconds, work, **kw).finish()
         return FloodWindow(False, span, reply, reset)
     ctx = multiprocessing.get_context("spawn")
-    stop, result = ctx.Event(), ctx.Queue()
-    proc = ctx.Process(target=flooder, args=(daemon.socket_path, stop, result))
-    with Burners(2, seconds + 30):
+    ready, stop, result = ctx.Event(), ctx.Event(), ctx.Queue()
+    proc = ctx.Process(target=flooder, args=(daemon.socket_path, ready, stop, result))
+    with Burners(2, seconds + 90):
         proc.start()
-        time.sleep(CONNECT_S)  # the flood's own start-up, outside the window
+        if not ready.wait(60):  # its imports take seconds on a loaded host
+            raise RuntimeError("the flood process did not start")
+        time.sleep(CONNECT_S)  # its clients connect and send before the window opens
         span = Cyclictest(seconds, work, **kw).finish()
         stop.set()
         requests = result.get(timeout=60)
@@ -188,7 +193,8 @@ def _row(w: FloodWindow) -> list[str]:
         "flooded + 2 burners" if w.flooded else "quiet",
         str(timing["cycle"].size),
         str(int(timing["skipped"].sum())),
-        triple(percentiles_us(timing["wake_latency"])),
+        triple(percentiles_us(wake_latency_slept_ns(timing))),
+        f"{percentiles_us(timing['wake_latency'])[1]:.0f}",
         triple(percentiles_us(timing["compute"])),
         f"{len(w.trips)} ({w.unexplained_trips}); limit {would_trip(timing)}",
         f"{w.span.steal_s:.2f}",
@@ -199,7 +205,7 @@ def _row(w: FloodWindow) -> list[str]:
 
 def verdicts(windows: list[FloodWindow]) -> tuple[str, str]:
     """The two targets, met or missed, with the numbers behind them."""
-    p99 = {id(w): percentiles_us(w.timing["wake_latency"])[1] for w in windows}
+    p99 = {id(w): percentiles_us(wake_latency_slept_ns(w.timing))[1] for w in windows}
     quiet = statistics.median(p99[id(w)] for w in windows if not w.flooded)
     flooded = [p99[id(w)] for w in windows if w.flooded]
     worst = max(flooded, default=float("nan"))
@@ -220,7 +226,8 @@ def section(run: FloodRun, seconds: int) -> str:
     """Part 2's section of the results file."""
     header = [
         "window", "cycles", "skipped slots", "wake-up p50 / p99 / max (us)",
-        "compute p50 / p99 / max (us)", "trips logged (unexplained); limit would raise",
+        "p99 against the slot run (us)", "compute p50 / p99 / max (us)",
+        "trips logged (unexplained); limit would raise",
         "steal (s)", "cyclictest late", "requests sent/errors",
     ]  # fmt: skip
     trips, ratio = verdicts(run.windows)
@@ -245,6 +252,9 @@ def section(run: FloodRun, seconds: int) -> str:
         "window without 0.1 s of steal or a cyclictest wake-up a period late. 'limit would "
         "raise': the default deadline limit (3 late cycles in a row or a 12-slot stall) applied "
         "to every cycle of the window, counting on past a latched first trip.",
+        "- Wake-up latency: against the slot the loop slept for, as cyclictest measures it "
+        "(reconstructed from the log's deadline, wake latency and compute: part 1's notes); "
+        "the log's own field, against the slot the cycle ran, beside it.",
         f"- Host: load average {run.load} (1 / 5 / 15 min) at the end; steal per window above.",
         f"- Processes: {processes_text(run.ids)}.",
     ]

@@ -258,6 +258,29 @@ def timing_between(log: RunLog, start_ns: int, end_ns: int) -> dict[str, npt.NDA
     return {key: column[keep] for key, column in timing.items()}
 
 
+def wake_latency_slept_ns(timing: Mapping[str, npt.NDArray[Any]]) -> npt.NDArray[Any]:
+    """Wake-up latency against the slot the loop slept for, as cyclictest measures it.
+
+    The log's ``wake_latency`` is against the slot the cycle ran: a wake-up a period late or more
+    moves the cycle to the latest slot begun and counts the others as skipped, so it never shows
+    a latency above a period. The slot slept for is the first slot after the previous cycle
+    ended (its wake-up plus its logged compute; the little work after the record is not in it),
+    so this is exact except where that unlogged tail crossed a slot's start. The first cycle and
+    cycles after a gap in the log are left out."""
+    deadline = timing["deadline"].astype(np.int64)
+    wake = deadline + timing["wake_latency"].astype(np.int64)
+    if deadline.size < 2:
+        return np.zeros(0)
+    steps = np.diff(deadline) // (timing["skipped"][1:].astype(np.int64) + 1)
+    period = int(np.median(steps))
+    follows = np.diff(timing["cycle"]) == 1
+    prev_end = wake[:-1] + timing["compute"][:-1].astype(np.int64)
+    first = deadline[:-1] + period
+    behind = np.maximum(0, -(-(prev_end - first) // period))  # slots begun before the sleep
+    slept_for = first + behind * period
+    return (wake[1:] - slept_for)[follows]
+
+
 def percentiles_us(values_ns: npt.NDArray[Any]) -> tuple[float, float, float]:
     """p50, p99, max in microseconds (nan for no values)."""
     if values_ns.size == 0:
