@@ -101,18 +101,27 @@ def wakeup_text(run: WakeupRun, seconds: int) -> str:
     """Part 1's section of the results file."""
     timing, span = run.timing, run.span
     compute = percentiles_us(timing["compute"])
-    wake = percentiles_us(wake_latency_slept_ns(timing))
+    wake = percentiles_us(timing["wake_latency"])
+    own = run.status["runtime"]["latency"]
     rows = [
-        ["daemon wake-up latency, against the slot slept for (cyclictest's measure)", triple(wake)],
+        ["daemon wake-up latency (the log's wake_latency: against the slot run)", triple(wake)],
         [
-            "daemon wake-up latency, against the slot run (the log's wake_latency field)",
-            triple(percentiles_us(timing["wake_latency"])),
+            "daemon, the cycle's start against the first slot after its predecessor's logged end",
+            triple(percentiles_us(wake_latency_slept_ns(timing))),
+        ],
+        [
+            "daemon's own histogram, against the slot slept for, start-up to the span's end "
+            "(status runtime.latency)",
+            triple((own["p50_us"], own["p99_us"], own["max_us"])),
         ],
     ]
     if span.run is not None:
         ct = (span.run.p50_us, span.run.p99_us, span.run.max_us)
         ratios = " / ".join(f"{d / max(c, 1.0):.2f}" for d, c in zip(wake, ct, strict=True))
-        rows += [["cyclictest wake-up latency", triple(ct)], ["ratio daemon / cyclictest", ratios]]
+        rows += [
+            ["cyclictest wake-up latency", triple(ct)],
+            ["ratio daemon (first row) / cyclictest", ratios],
+        ]
     rows.append(["daemon per-cycle compute (the log's compute field)", triple(compute)])
     rt = run.status["runtime"]["realtime"]
     fifo = f"SCHED_FIFO priority {rt['priority']}" if rt["sched_fifo"] else "SCHED_FIFO REFUSED"
@@ -137,10 +146,14 @@ def wakeup_text(run: WakeupRun, seconds: int) -> str:
         f"span {span.steal_s:.2f} s (all vCPUs).",
         f"- Processes: {processes_text(run.ids)}.",
         "- Daemon latency: per cycle from the MCAP timing channel, over the cycles whose "
-        "deadline lies in cyclictest's span (numpy percentiles, linear). The log's field is "
-        "wake-up minus the deadline of the slot the cycle ran, so a wake-up a period late shows "
-        "as skipped slots; against the slot slept for (the first slot after the previous "
-        "cycle's logged end) it is what cyclictest measures (its 1 us histogram).",
+        "deadline lies in cyclictest's span (numpy percentiles, linear); cyclictest's from its "
+        "1 us histogram. The log's field is wake-up minus the deadline of the slot the cycle "
+        "ran: a wake-up a period late or more moves the cycle to the latest slot begun and "
+        "shows as skipped slots, so it never exceeds a period. The second row counts that "
+        "lateness too (against the first slot after the previous cycle's wake-up plus logged "
+        "compute), but also any work after the record that crossed a slot (command "
+        "application, the status snapshot). The status histogram is the scheduler's own, "
+        "against the slot slept for as cyclictest measures, over the whole run.",
     ]
     return "\n".join(lines)
 

@@ -23,6 +23,7 @@ the span before it) where cyclictest woke a period late or steal reached 0.1 s i
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import time
@@ -162,9 +163,21 @@ def run(work: Path, seconds: float, cyclictest: bool, peer_priority: int) -> Can
     return CanRun(seconds, spans, daemon.log(), status, ids, actions, code, load, how)
 
 
-def kind(trip: LogEvent) -> str:
+ENABLING = "deadline, within 1 s of a start, reset or recover"
+ENABLE_S = 1.0  # enable() runs on the loop thread, about a period per SYNC (issue 17)
+KINDS = ("tpdo", "sensor", "deadline", ENABLING, "rpdo deadline (drive EMCY 0x8250)")
+
+
+def enabling_times(log: RunLog) -> list[int]:
+    """Log times of the start, reset and recover commands (each may run the enable sequence)."""
+    commands = [(e.log_time_ns, json.loads(e.message)) for e in log.events if e.name == "command"]
+    return [t for t, data in commands if data.get("command") in ("start", "reset", "recover")]
+
+
+def kind(trip: LogEvent, enabling: list[int]) -> str:
     """What a logged trip was: tpdo, rpdo deadline (a drive's EMCY 0x8250, CiA 301: it saw no
-    RPDO within its 0x1400:05 event timer), sensor, deadline or its reason."""
+    RPDO within its 0x1400:05 event timer), sensor, deadline (apart: within ``ENABLE_S`` after a
+    command that enables the drives, which blocks the loop) or its reason."""
     reason = trip.message.split(" ", 1)[0]
     if "no TPDO" in trip.message:
         return "tpdo"
@@ -172,7 +185,10 @@ def kind(trip: LogEvent) -> str:
         return "rpdo deadline (drive EMCY 0x8250)"
     if reason in (SENSOR_STALE, SENSOR_FAULT):
         return "sensor"
-    return "deadline" if reason == DEADLINE_MISS else reason
+    if reason != DEADLINE_MISS:
+        return reason
+    near = any(0 <= trip.log_time_ns - t < ENABLE_S * 1e9 for t in enabling)
+    return ENABLING if near else "deadline"
 
 
 def explained(trip: LogEvent, spans: list[CyclictestSpan]) -> bool:
@@ -191,13 +207,14 @@ def _messages(trips: list[LogEvent]) -> str:
 
 def _trip_rows(run: CanRun) -> list[list[str]]:
     assert run.log is not None
+    enabling = enabling_times(run.log)
     counts: Counter[str] = Counter()
     unexplained: Counter[str] = Counter()
     for trip in run.log.trips():
-        counts[kind(trip)] += 1
-        unexplained[kind(trip)] += int(not explained(trip, run.spans))
-    known = ["tpdo", "sensor", "deadline", "rpdo deadline (drive EMCY 0x8250)"]
-    names = [*known, *sorted(set(counts) - set(known))]
+        name = kind(trip, enabling)
+        counts[name] += 1
+        unexplained[name] += int(not explained(trip, run.spans))
+    names = [*KINDS, *sorted(set(counts) - set(KINDS))]
     return [[name, str(counts[name]), str(unexplained[name]), "0"] for name in names]
 
 
@@ -223,8 +240,8 @@ def section(run: CanRun) -> str:
         + f". First trips (time since the log's first cycle): {first}.",
         f"- {command_line()}: {run.seconds:.0f} s, {run.log.cycles} cycles logged, "
         f"{int(timing['skipped'].sum())} slots skipped; wake-up p50 / p99 / max "
-        f"{triple(percentiles_us(wake_latency_slept_ns(timing)))} us (against the slot slept "
-        "for), compute "
+        f"{triple(percentiles_us(timing['wake_latency']))} us (with lateness: "
+        f"{triple(percentiles_us(wake_latency_slept_ns(timing)))}), compute "
         f"{triple(percentiles_us(timing['compute']))} us (whole run, MCAP timing channel); "
         f"benchmark actions {dict(sorted(run.actions.items()))}; trips by reason in the final "
         f"status {run.status['safety']['trips_by_reason']}; exit code after SIGTERM "

@@ -193,8 +193,8 @@ def _row(w: FloodWindow) -> list[str]:
         "flooded + 2 burners" if w.flooded else "quiet",
         str(timing["cycle"].size),
         str(int(timing["skipped"].sum())),
-        triple(percentiles_us(wake_latency_slept_ns(timing))),
-        f"{percentiles_us(timing['wake_latency'])[1]:.0f}",
+        triple(percentiles_us(timing["wake_latency"])),
+        f"{percentiles_us(wake_latency_slept_ns(timing))[1]:.0f}",
         triple(percentiles_us(timing["compute"])),
         f"{len(w.trips)} ({w.unexplained_trips}); limit {would_trip(timing)}",
         f"{w.span.steal_s:.2f}",
@@ -205,7 +205,7 @@ def _row(w: FloodWindow) -> list[str]:
 
 def verdicts(windows: list[FloodWindow]) -> tuple[str, str]:
     """The two targets, met or missed, with the numbers behind them."""
-    p99 = {id(w): percentiles_us(wake_latency_slept_ns(w.timing))[1] for w in windows}
+    p99 = {id(w): percentiles_us(w.timing["wake_latency"])[1] for w in windows}
     quiet = statistics.median(p99[id(w)] for w in windows if not w.flooded)
     flooded = [p99[id(w)] for w in windows if w.flooded]
     worst = max(flooded, default=float("nan"))
@@ -226,7 +226,7 @@ def section(run: FloodRun, seconds: int) -> str:
     """Part 2's section of the results file."""
     header = [
         "window", "cycles", "skipped slots", "wake-up p50 / p99 / max (us)",
-        "p99 against the slot run (us)", "compute p50 / p99 / max (us)",
+        "p99 with lateness (us)", "compute p50 / p99 / max (us)",
         "trips logged (unexplained); limit would raise",
         "steal (s)", "cyclictest late", "requests sent/errors",
     ]  # fmt: skip
@@ -252,9 +252,9 @@ def section(run: FloodRun, seconds: int) -> str:
         "window without 0.1 s of steal or a cyclictest wake-up a period late. 'limit would "
         "raise': the default deadline limit (3 late cycles in a row or a 12-slot stall) applied "
         "to every cycle of the window, counting on past a latched first trip.",
-        "- Wake-up latency: against the slot the loop slept for, as cyclictest measures it "
-        "(reconstructed from the log's deadline, wake latency and compute: part 1's notes); "
-        "the log's own field, against the slot the cycle ran, beside it.",
+        "- Wake-up latency: the log's field (against the slot the cycle ran; the targets use "
+        "its p99); 'with lateness': against the first slot after the previous cycle's logged "
+        "end, so that a wake-up a period late counts in full (part 1's notes).",
         f"- Host: load average {run.load} (1 / 5 / 15 min) at the end; steal per window above.",
         f"- Processes: {processes_text(run.ids)}.",
     ]

@@ -259,14 +259,14 @@ def timing_between(log: RunLog, start_ns: int, end_ns: int) -> dict[str, npt.NDA
 
 
 def wake_latency_slept_ns(timing: Mapping[str, npt.NDArray[Any]]) -> npt.NDArray[Any]:
-    """Wake-up latency against the slot the loop slept for, as cyclictest measures it.
+    """Each cycle's wake-up against the first slot after the previous cycle's logged end.
 
     The log's ``wake_latency`` is against the slot the cycle ran: a wake-up a period late or more
     moves the cycle to the latest slot begun and counts the others as skipped, so it never shows
-    a latency above a period. The slot slept for is the first slot after the previous cycle
-    ended (its wake-up plus its logged compute; the little work after the record is not in it),
-    so this is exact except where that unlogged tail crossed a slot's start. The first cycle and
-    cycles after a gap in the log are left out."""
+    a latency above a period. The slot the loop slept for is the first one after the previous
+    cycle ended; the log has that cycle's wake-up plus its compute up to the record, not the
+    work after it (commands applied, the status snapshot), so a tail that crossed a slot's start
+    counts here as latency too. The first cycle and cycles after a gap in the log are left out."""
     deadline = timing["deadline"].astype(np.int64)
     wake = deadline + timing["wake_latency"].astype(np.int64)
     if deadline.size < 2:
