@@ -97,7 +97,7 @@ def run_wakeup(work: Path, seconds: int, *, cyclictest: bool, priority: int) -> 
     return WakeupRun(span, timing, trips, status, ids, code, load)
 
 
-def wakeup_text(run: WakeupRun, seconds: int) -> str:
+def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
     """Part 1's section of the results file."""
     timing, span = run.timing, run.span
     compute = percentiles_us(timing["compute"])
@@ -132,7 +132,7 @@ def wakeup_text(run: WakeupRun, seconds: int) -> str:
         "",
         table(["measurement", "p50 / p99 / max (us)"], rows),
         "",
-        f"- {command_line()}: `irb6-hil run --config config/sim.yaml` as a subprocess (sim-daq, "
+        f"- {command}: `irb6-hil run --config config/sim.yaml` as a subprocess (sim-daq, "
         "full safety pipeline, recording on, live view on a free port, nobody watching); the paper "
         f"task started over the control socket at the span's start, then idle; span {seconds} s "
         f"after ready + {WARM_UP_S:g} s.",
@@ -183,6 +183,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-cyclictest", action="store_true")
     parser.add_argument("--out", type=Path, default=RESULTS, help="the results file")
     args = parser.parse_args(argv)
+    command = command_line(sys.argv[1:] if argv is None else argv)
     parts = {int(p) for p in args.parts.split(",") if p.strip()}
     cyclictest = not args.no_cyclictest
     priority = PRIORITY if fifo_permitted() else 0
@@ -192,17 +193,17 @@ def main(argv: list[str] | None = None) -> int:
         work = Path(tmp)
         if 1 in parts:
             run = run_wakeup(work / "p1", args.seconds, cyclictest=cyclictest, priority=priority)
-            _write(1, wakeup_text(run, args.seconds), args.out)
+            _write(1, wakeup_text(run, args.seconds, command), args.out)
         if 2 in parts:
             windows = datapath_flood.run(
                 work / "p2", args.window_seconds, args.windows, cyclictest, priority
             )
-            _write(2, datapath_flood.section(windows, args.window_seconds), args.out)
+            _write(2, datapath_flood.section(windows, args.window_seconds, command), args.out)
         if 3 in parts:
             result = datapath_can.run(
                 work / "p3", _can_seconds(args.can_seconds), cyclictest, args.peer_priority
             )
-            _write(3, datapath_can.section(result), args.out)
+            _write(3, datapath_can.section(result, command), args.out)
     return 0
 
 

@@ -34,7 +34,7 @@ from typing import Any
 
 from tests.sim.peer_processes import Peer, udp_multicast_skip_reason
 
-from benchmarks.datapath_results import command_line, processes_text, stamp, table, triple
+from benchmarks.datapath_results import processes_text, stamp, table, triple
 from benchmarks.datapath_run import (
     REPO,
     Burners,
@@ -218,7 +218,7 @@ def _trip_rows(run: CanRun) -> list[list[str]]:
     return [[name, str(counts[name]), str(unexplained[name]), "0"] for name in names]
 
 
-def section(run: CanRun) -> str:
+def section(run: CanRun, command: str) -> str:
     """Part 3's section of the results file."""
     head = f"## Part 3: CAN on the cross-process test bus, two burners ({stamp()})"
     if run.log is None:
@@ -238,7 +238,7 @@ def section(run: CanRun) -> str:
         f"- Target: 0 trips not explained by a host stall: {unexplained}: "
         + ("met" if unexplained == 0 else "**missed**")
         + f". First trips (time since the log's first cycle): {first}.",
-        f"- {command_line()}: {run.seconds:.0f} s, {run.log.cycles} cycles logged, "
+        f"- {command}: {run.seconds:.0f} s, {run.log.cycles} cycles logged, "
         f"{int(timing['skipped'].sum())} slots skipped; wake-up p50 / p99 / max "
         f"{triple(percentiles_us(timing['wake_latency']))} us (with lateness: "
         f"{triple(percentiles_us(wake_latency_slept_ns(timing)))}), compute "

@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from benchmarks.bench_socket import ALIAS_BOMB, _send_all, _tricklers
-from benchmarks.datapath_results import command_line, processes_text, stamp, table, triple
+from benchmarks.datapath_results import processes_text, stamp, table, triple
 from benchmarks.datapath_run import (
     Burners,
     Cyclictest,
@@ -222,7 +222,7 @@ def verdicts(windows: list[FloodWindow]) -> tuple[str, str]:
     return trips, ratio
 
 
-def section(run: FloodRun, seconds: int) -> str:
+def section(run: FloodRun, seconds: int, command: str) -> str:
     """Part 2's section of the results file."""
     header = [
         "window", "cycles", "skipped slots", "wake-up p50 / p99 / max (us)",
@@ -240,7 +240,7 @@ def section(run: FloodRun, seconds: int) -> str:
         "",
         f"- Targets: 0 deadline trips not explained by a host stall: {trips}; flooded wake-up "
         f"p99 within {P99_RATIO}x of the quiet windows' median p99: {ratio}.",
-        f"- {command_line()}: {len(run.windows)} windows of {seconds} s, in the order shown, one "
+        f"- {command}: {len(run.windows)} windows of {seconds} s, in the order shown, one "
         "daemon (config/sim.yaml, recording, live view on a free port); each window starts the "
         f"paper task (started: {starts}); {resets} resets from FAULT between windows; exit code "
         f"after SIGTERM {run.exit_code}.",

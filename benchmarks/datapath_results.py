@@ -7,7 +7,6 @@ from __future__ import annotations
 import datetime
 import platform
 import re
-import sys
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -28,9 +27,9 @@ def stamp() -> str:
     return f"{now}; irb6-hil {__version__}; Python {platform.python_version()}"
 
 
-def command_line() -> str:
+def command_line(argv: list[str]) -> str:
     """How this run was started."""
-    return "`python -m benchmarks.bench_datapath " + " ".join(sys.argv[1:]) + "`"
+    return "`" + " ".join(["python -m benchmarks.bench_datapath", *argv]) + "`"
 
 
 def _sections(text: str) -> dict[int, str]:
