@@ -32,6 +32,7 @@ import sys
 import tempfile
 import time
 from dataclasses import dataclass
+from math import nan
 from pathlib import Path
 from typing import Any
 
@@ -102,7 +103,7 @@ def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
     timing, span = run.timing, run.span
     compute = percentiles_us(timing["compute"])
     wake = percentiles_us(timing["wake_latency"])
-    own = run.status["runtime"]["latency"]
+    own = run.status["runtime"].get("latency") or dict.fromkeys(("p50_us", "p99_us", "max_us"), nan)
     rows = [
         ["daemon wake-up latency (the log's wake_latency: against the slot run)", triple(wake)],
         [
@@ -123,8 +124,10 @@ def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
             ["ratio daemon (first row) / cyclictest", ratios],
         ]
     rows.append(["daemon per-cycle compute (the log's compute field)", triple(compute)])
-    rt = run.status["runtime"]["realtime"]
-    fifo = f"SCHED_FIFO priority {rt['priority']}" if rt["sched_fifo"] else "SCHED_FIFO REFUSED"
+    rt = run.status["runtime"].get("realtime", {})
+    fifo = "SCHED_FIFO refused"
+    if rt.get("sched_fifo"):
+        fifo = f"SCHED_FIFO priority {rt.get('priority')}"
     ct_text = f"`{span.run.command.split(' --json')[0]}`" if span.run else f"not run ({span.error})"
     late = "-" if span.late is None else str(span.late)
     lines = [
@@ -136,7 +139,8 @@ def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
         "full safety pipeline, recording on, live view on a free port, nobody watching); the paper "
         f"task started over the control socket at the span's start, then idle; span {seconds} s "
         f"after ready + {WARM_UP_S:g} s.",
-        f"- Daemon: {fifo}, mlockall {rt['mlockall']}, GC frozen {rt['gc_frozen']}; "
+        f"- Daemon (status runtime.realtime): {fifo}, mlockall {rt.get('mlockall')}, GC frozen "
+        f"{rt.get('gc_frozen')}; "
         f"{timing['cycle'].size} cycles in the span, {int(timing['skipped'].sum())} slots skipped, "
         f"{int(timing['overrun'].sum())} late cycles, {would_trip(timing)} deadline trips by the "
         f"default limit, trips logged: {run.trips or 'none'}; exit code after SIGTERM "

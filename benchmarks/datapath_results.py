@@ -65,7 +65,12 @@ def triple(values: tuple[float, float, float]) -> str:
 
 def processes_text(ids: Mapping[str, Any]) -> str:
     """Which PID served the socket and which the status names as the runtime's."""
-    procs = ", ".join(f"{pid} `{name}`" for pid, name in ids["processes"].items())
+    fifo = ids.get("fifo_threads", {})
+    described = []
+    for pid, name in ids["processes"].items():
+        threads = ", ".join(fifo.get(pid, []))
+        described.append(f"{pid} `{name}`" + (f" (SCHED_FIFO: {threads})" if threads else ""))
+    procs = ", ".join(described)
     return (
         f"started PID {ids['started']}; control socket held by PID(s) "
         f"{', '.join(map(str, ids['socket'])) or 'none found'}; status runtime.pid "

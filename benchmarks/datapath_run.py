@@ -135,6 +135,7 @@ class DataPathDaemon:
             "processes": {pid: command_name(pid) for pid in tree},
             "socket": socket_holders(self.socket_path, tree),
             "status_runtime_pid": status.get("runtime", {}).get("pid"),
+            "fifo_threads": {pid: fifo_threads(pid) for pid in tree},
         }
 
 
@@ -148,6 +149,22 @@ def descendants(pid: int) -> list[int]:
             continue
         for child in children:
             found += [child, *descendants(child)]
+    return found
+
+
+def fifo_threads(pid: int) -> list[str]:
+    """``name:priority`` of the process's threads that run SCHED_FIFO (/proc/<pid>/task/*/stat:
+    fields 40 rt_priority and 41 policy; 1 is SCHED_FIFO)."""
+    found = []
+    for task in sorted(Path(f"/proc/{pid}/task").glob("*")):
+        try:
+            stat = (task / "stat").read_text()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1 : stat.rindex(")")]
+        fields = stat[stat.rindex(")") + 2 :].split()
+        if int(fields[38]) == os.SCHED_FIFO:
+            found.append(f"{name}:{fields[37]}")
     return found
 
 
