@@ -98,10 +98,22 @@ def run_wakeup(work: Path, seconds: int, *, cyclictest: bool, priority: int) -> 
     return WakeupRun(span, timing, trips, status, ids, code, load)
 
 
-def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
-    """Part 1's section of the results file."""
+LATENCY_NOTE = (
+    "- Daemon latency: per cycle from the MCAP timing channel, over the cycles whose deadline "
+    "lies in cyclictest's span (numpy percentiles, linear); cyclictest's from its 1 us "
+    "histogram. The log's field is wake-up minus the deadline of the slot the cycle ran: a "
+    "wake-up a period late or more moves the cycle to the latest slot begun and shows as skipped "
+    "slots, so it never exceeds a period. The second row counts that lateness too (against the "
+    "first slot after the previous cycle's wake-up plus logged compute), but also any work after "
+    "the record that crossed a slot (command application, the status snapshot). The status "
+    "histogram is the scheduler's own, against the slot slept for as cyclictest measures, over "
+    "the whole run."
+)
+
+
+def wakeup_rows(run: WakeupRun) -> list[list[str]]:
+    """Part 1's table: the daemon's latencies, cyclictest's, their ratio, the compute."""
     timing, span = run.timing, run.span
-    compute = percentiles_us(timing["compute"])
     wake = percentiles_us(timing["wake_latency"])
     own = run.status["runtime"].get("latency") or dict.fromkeys(("p50_us", "p99_us", "max_us"), nan)
     rows = [
@@ -123,7 +135,13 @@ def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
             ["cyclictest wake-up latency", triple(ct)],
             ["ratio daemon (first row) / cyclictest", ratios],
         ]
-    rows.append(["daemon per-cycle compute (the log's compute field)", triple(compute)])
+    compute = percentiles_us(timing["compute"])
+    return [*rows, ["daemon per-cycle compute (the log's compute field)", triple(compute)]]
+
+
+def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
+    """Part 1's section of the results file."""
+    timing, span = run.timing, run.span
     rt = run.status["runtime"].get("realtime", {})
     fifo = "SCHED_FIFO refused"
     if rt.get("sched_fifo"):
@@ -133,7 +151,7 @@ def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
     lines = [
         f"## Part 1: the data path beside cyclictest ({stamp()})",
         "",
-        table(["measurement", "p50 / p99 / max (us)"], rows),
+        table(["measurement", "p50 / p99 / max (us)"], wakeup_rows(run)),
         "",
         f"- {command}: `irb6-hil run --config config/sim.yaml` as a subprocess (sim-daq, "
         "full safety pipeline, recording on, live view on a free port, nobody watching); the paper "
@@ -149,15 +167,7 @@ def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
         f"- Host: load average {run.load} (1 / 5 / 15 min) at the end; hypervisor steal in the "
         f"span {span.steal_s:.2f} s (all vCPUs).",
         f"- Processes: {processes_text(run.ids)}.",
-        "- Daemon latency: per cycle from the MCAP timing channel, over the cycles whose "
-        "deadline lies in cyclictest's span (numpy percentiles, linear); cyclictest's from its "
-        "1 us histogram. The log's field is wake-up minus the deadline of the slot the cycle "
-        "ran: a wake-up a period late or more moves the cycle to the latest slot begun and "
-        "shows as skipped slots, so it never exceeds a period. The second row counts that "
-        "lateness too (against the first slot after the previous cycle's wake-up plus logged "
-        "compute), but also any work after the record that crossed a slot (command "
-        "application, the status snapshot). The status histogram is the scheduler's own, "
-        "against the slot slept for as cyclictest measures, over the whole run.",
+        LATENCY_NOTE,
     ]
     return "\n".join(lines)
 
