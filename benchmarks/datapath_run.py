@@ -288,9 +288,11 @@ def wake_latency_slept_ns(timing: Mapping[str, npt.NDArray[Any]]) -> npt.NDArray
     wake = deadline + timing["wake_latency"].astype(np.int64)
     if deadline.size < 2:
         return np.zeros(0)
-    steps = np.diff(deadline) // (timing["skipped"][1:].astype(np.int64) + 1)
-    period = int(np.median(steps))
     follows = np.diff(timing["cycle"]) == 1
+    if not follows.any():
+        return np.zeros(0)
+    steps = np.diff(deadline) // (timing["skipped"][1:].astype(np.int64) + 1)
+    period = int(np.median(steps[follows]))
     prev_end = wake[:-1] + timing["compute"][:-1].astype(np.int64)
     first = deadline[:-1] + period
     behind = np.maximum(0, -(-(prev_end - first) // period))  # slots begun before the sleep
