@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import sys
 import tempfile
 import time
@@ -178,8 +179,7 @@ def _can_seconds(value: float | None) -> float:
     return 60.0 * float(os.environ.get("BENCH_CAN_MINUTES", "10"))
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the parts asked for, print each section, write benchmarks/results_datapath.md."""
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bench_datapath", description=__doc__.split("\n\n")[0])
     parser.add_argument("--parts", default="1,2,3", help="which parts, e.g. 1,3")
     parser.add_argument("--seconds", type=int, default=38, help="part 1's span")
@@ -196,10 +196,17 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--no-cyclictest", action="store_true")
     parser.add_argument("--out", type=Path, default=RESULTS, help="the results file")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the parts asked for, print each section, write benchmarks/results_datapath.md."""
+    args = _parser().parse_args(argv)
     command = command_line(sys.argv[1:] if argv is None else argv)
     parts = {int(p) for p in args.parts.split(",") if p.strip()}
-    cyclictest = not args.no_cyclictest
+    cyclictest = not args.no_cyclictest and shutil.which("cyclictest") is not None
+    if not args.no_cyclictest and not cyclictest:
+        print("cyclictest not found (Debian package rt-tests): host stalls from steal time only")
     priority = PRIORITY if fifo_permitted() else 0
     if priority == 0:
         print("SCHED_FIFO is refused here: cyclictest runs at SCHED_OTHER, the daemon warns")
