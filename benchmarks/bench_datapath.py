@@ -147,7 +147,7 @@ def wakeup_text(run: WakeupRun, seconds: int, command: str) -> str:
     fifo = "SCHED_FIFO refused"
     if rt.get("sched_fifo"):
         fifo = f"SCHED_FIFO priority {rt.get('priority')}"
-    ct_text = f"`{span.run.command.split(' --json')[0]}`" if span.run else f"not run ({span.error})"
+    ct_text = f"`{span.run.command.split(' --json')[0]}`" if span.run else span.error
     late = "-" if span.late is None else str(span.late)
     lines = [
         f"## Part 1: the data path beside cyclictest ({stamp()})",

@@ -36,6 +36,7 @@ START_S = 120.0  # a first start-up compiles the numba kernels (cached afterward
 TRIP_CONSECUTIVE = 3  # safety.deadline_miss_trip_count's default
 TRIP_SKIPPED = 12  # safety.deadline_skipped_trip_slots's default
 STEAL_EXPLAINS_S = 0.1  # steal in a window at or above this counts as a host stall
+NOT_RUN = "not run (--no-cyclictest, or not installed: Debian package rt-tests)"
 BURN = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end: pass\n"
 
 
@@ -252,7 +253,7 @@ class Cyclictest:
         end_ns = self.start_ns + self.seconds * 1_000_000_000
         if self.proc is None:
             time.sleep(max(0.0, (end_ns - time.time_ns()) / 1e9))  # the span's length
-            return CyclictestSpan(self.start_ns, end_ns, steal_s() - self._steal, None, "not run")
+            return CyclictestSpan(self.start_ns, end_ns, steal_s() - self._steal, None, NOT_RUN)
         try:
             _, err = self.proc.communicate(timeout=self.seconds + 30)
         except subprocess.TimeoutExpired:
