@@ -36,6 +36,7 @@ from tests.sim.peer_processes import Peer, udp_multicast_skip_reason
 
 from benchmarks.datapath_results import processes_text, stamp, table, triple
 from benchmarks.datapath_run import (
+    PRIORITY,
     REPO,
     Burners,
     Cyclictest,
@@ -48,12 +49,16 @@ from benchmarks.datapath_run import (
 )
 from irb6_hil.analysis.loader import LogEvent, RunLog
 from irb6_hil.drivers.can.bus import loopback_channel
+from irb6_hil.errors import ControlSocketError
 from irb6_hil.record.signals import TIMING
 from irb6_hil.safety.reasons import DEADLINE_MISS, FORCE_REASONS, SENSOR_FAULT, SENSOR_STALE
 
 CAN_CONFIG = REPO / "config" / "socketcan.yaml"
 SPAN_S = 10  # cyclictest's spans: a trip is matched with the host stalls of its span
 POLL_S = 0.5  # how often the benchmark looks at the daemon's state (one status request)
+ENABLING = "deadline, within 1 s of a start, reset or recover"
+ENABLE_S = 1.0  # enable() runs on the loop thread, about a period per SYNC (issue 17)
+KINDS = ("tpdo", "sensor", "deadline", ENABLING, "rpdo deadline (drive EMCY 0x8250)")
 PEER_PRIORITY = 70  # below the loop's 80: the drives are other hardware, not the burners' prey
 
 
@@ -120,17 +125,22 @@ def _step(daemon: DataPathDaemon, actions: Counter[str]) -> None:
         actions[_outcome("reset", daemon.request("reset"))] += 1
 
 
-def _drive(daemon: DataPathDaemon, seconds: float, work: Path, cyclictest: bool) -> Any:
+def _drive(
+    daemon: DataPathDaemon, seconds: float, work: Path, cyclictest: bool
+) -> tuple[list[CyclictestSpan], Counter[str]]:
     """Tasks back to back for ``seconds``, cyclictest in spans beside them."""
     actions: Counter[str] = Counter()
     spans: list[CyclictestSpan] = []
-    priority = 80 if fifo_permitted() else 0
+    priority = PRIORITY if fifo_permitted() else 0
     end = time.monotonic() + seconds
     while (left := end - time.monotonic()) >= 1.0:
         meter = Cyclictest(min(SPAN_S, int(left)), work, enabled=cyclictest, priority=priority)
         span_end = time.monotonic() + meter.seconds
         while time.monotonic() < span_end:
-            _step(daemon, actions)
+            try:
+                _step(daemon, actions)
+            except ControlSocketError as err:  # a loaded host: count it, look again
+                actions[f"request failed ({str(err).split(': ', 1)[-1][:60]})"] += 1
             time.sleep(POLL_S)  # the benchmark's own pace, not a wait for the daemon
         spans.append(meter.finish())
     return spans, actions
@@ -161,11 +171,6 @@ def run(work: Path, seconds: float, cyclictest: bool, peer_priority: int) -> Can
     finally:
         peer.stop()
     return CanRun(seconds, spans, daemon.log(), status, ids, actions, code, load, how)
-
-
-ENABLING = "deadline, within 1 s of a start, reset or recover"
-ENABLE_S = 1.0  # enable() runs on the loop thread, about a period per SYNC (issue 17)
-KINDS = ("tpdo", "sensor", "deadline", ENABLING, "rpdo deadline (drive EMCY 0x8250)")
 
 
 def enabling_times(log: RunLog) -> list[int]:

@@ -133,13 +133,14 @@ class FloodRun:
     load: str
 
 
-def _window(daemon: DataPathDaemon, flooded: bool, seconds: int, work: Path, **kw: Any) -> Any:
+def _window(
+    daemon: DataPathDaemon, flooded: bool, seconds: int, work: Path, **kw: Any
+) -> FloodWindow:
     """One window; the flood process and the burners exist only inside it."""
     reset = daemon.status()["state"] == "FAULT"
     if reset:
         daemon.request("reset")
     reply = daemon.request("start")
-    requests: dict[str, dict[str, int]] = {}
     if not flooded:
         span = Cyclictest(seconds, work, **kw).finish()
         return FloodWindow(False, span, reply, reset)
