@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib
+import threading
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from types import TracebackType
@@ -168,6 +169,10 @@ class DriverContext:
         link.users += 1
         return link
 
+    def receive_threads(self) -> list[threading.Thread]:
+        """The bus receive threads of the open links (for the loop's real-time set-up)."""
+        return [t for link in self._links.values() for t in link.receive_threads()]
+
     def release_link(self, link: CanLink) -> None:
         """One driver is done with ``link``; the last one closes it."""
         link.users -= 1
@@ -213,6 +218,11 @@ class Drivers:
         if actuator_disable:
             self.actuator.disable()
         return failed
+
+    def receive_threads(self) -> list[threading.Thread]:
+        """Threads that receive for the drivers: the loop raises them to SCHED_FIFO just below
+        its own priority, so that a frame due before a deadline is taken in time."""
+        return self.context.receive_threads()
 
     @property
     def world(self) -> World | None:

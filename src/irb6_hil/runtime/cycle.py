@@ -22,6 +22,7 @@ The class is put together from parts that each have one job: the operator comman
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -200,6 +201,10 @@ class DataPathCycle(OperatorCommands, CycleStatus, CycleRecording):
             recorder, self.recorder = self.recorder, None
             if recorder is not None:
                 recorder.close()
+
+    def receive_threads(self) -> list[threading.Thread]:
+        """The drivers' bus receive threads (the daemon raises them below the loop)."""
+        return self.drivers.receive_threads() if self.drivers is not None else []
 
     # -- one cycle -------------------------------------------------------------------------------
 

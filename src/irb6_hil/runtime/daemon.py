@@ -43,6 +43,7 @@ from irb6_hil.runtime.realtime import (
     RealtimeReport,
     SlackCollector,
     apply_realtime,
+    raise_receive_threads,
     set_thread_name,
     undo_process_wide,
 )
@@ -239,6 +240,9 @@ class Daemon:
         try:
             if self._apply_rt:
                 self._realtime = apply_realtime(self._config.realtime)
+                receive_threads = getattr(cycle, "receive_threads", None)
+                if receive_threads is not None:
+                    raise_receive_threads(receive_threads(), self._realtime)
             self._loop()
         except Exception as err:
             # outside a cycle (set-up, the scheduler): nothing steps any more, close at once

@@ -13,8 +13,9 @@ import ctypes.util
 import gc
 import os
 import sys
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -41,6 +42,7 @@ class RealtimeReport:
     gc_frozen: bool = False
     warnings: list[str] = field(default_factory=list)
     previous_switch_interval_s: float = 0.0  # to restore when the loop ends
+    receive_threads: int = 0  # driver receive threads raised to SCHED_FIFO priority - 1
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON values (for status)."""
@@ -50,6 +52,7 @@ class RealtimeReport:
             "cpu_affinity": list(self.cpu_affinity),
             "mlockall": self.mlockall,
             "gc_frozen": self.gc_frozen,
+            "receive_threads": self.receive_threads,
             "warnings": list(self.warnings),
         }
 
@@ -74,6 +77,28 @@ def _set_fifo(config: RealtimeConfig, report: RealtimeReport) -> None:
         return
     report.sched_fifo = True
     report.priority = config.priority
+
+
+def raise_receive_threads(threads: Sequence[threading.Thread], report: RealtimeReport) -> None:
+    """SCHED_FIFO one below the loop for the drivers' receive threads (in the loop's process).
+
+    A CAN frame due before a deadline (a TPDO after SYNC) is taken by python-can's receive
+    thread; under SCHED_OTHER an ordinary process can delay that thread past the deadline and
+    the loop trips on a missing TPDO. Just below the loop, they run whenever the loop waits."""
+    if not report.sched_fifo or not threads:
+        return
+    priority = max(report.priority - 1, 1)
+    for thread in threads:
+        native = thread.native_id
+        if native is None or not thread.is_alive():
+            continue
+        try:
+            os.sched_setscheduler(native, os.SCHED_FIFO, os.sched_param(priority))
+        except OSError as err:
+            _warn(report, "realtime.receive_thread_refused", thread=thread.name,
+                  error=err.strerror)  # fmt: skip
+            continue
+        report.receive_threads += 1
 
 
 def _set_affinity(config: RealtimeConfig, report: RealtimeReport) -> None:

@@ -255,6 +255,13 @@ class CanLink(can.Listener):
     def stop(self) -> None:
         """Listener protocol; nothing to release."""
 
+    def receive_threads(self) -> list[threading.Thread]:
+        """python-can's receive threads of this link (none before open or with an fd reader)."""
+        network = self.network
+        notifier = network.notifier if network is not None else None
+        readers = getattr(notifier, "_readers", []) if notifier is not None else []
+        return [r for r in readers if isinstance(r, threading.Thread)]
+
     # Sending (loop thread).
     def send(self, msg: can.Message) -> bool:
         """Send one frame; a failure is a BUS_ERROR fault. Real-time."""
