@@ -208,6 +208,21 @@ def test_status_text_shows_a_nested_trip_and_subsystem_states() -> None:
     assert "last trip      none" in format_status({"ok": True, "runtime": {}})
 
 
+def test_status_names_both_processes_and_a_stalled_or_ended_loop() -> None:
+    """The status text says which process runs the loop and which answered, and shouts when the
+    control plane has seen the loop stall or end."""
+    from irb6_hil.commands.control import format_status
+
+    plane = {"pid": 12, "loop_pid": 11, "loop_alive": True, "loop_stalled": False}
+    assert "processes      loop 11, control plane 12" in format_status(
+        {"ok": True, "runtime": {}, "control_plane": plane}
+    )
+    stalled = {**plane, "loop_stalled": True, "loop_status_age_s": 2.5}
+    assert "published nothing for 2.5 s" in format_status({"control_plane": stalled})
+    ended = {**plane, "loop_alive": False}
+    assert "THE LOOP'S PROCESS HAS ENDED" in format_status({"control_plane": ended})
+
+
 def test_status_text_gives_tool_speed_in_m_s_and_motor_velocity_in_rad_s() -> None:
     """The command line names each unit: the largest motor velocity is rad/s, not m/s."""
     from irb6_hil.commands.control import format_status

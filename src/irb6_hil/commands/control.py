@@ -133,7 +133,9 @@ def format_status(reply: dict[str, Any]) -> str:
         f"last trip      {_trip_text(last_trip(reply))}",
     ]
     lines += _command_lines(reply)
-    shown = {"ok", "state", "phase", "runtime", "last_trip", "max_abs_command", "command"}
+    lines += _process_lines(reply)
+    shown = {"ok", "state", "phase", "runtime", "last_trip", "max_abs_command", "command",
+             "control_plane"}  # fmt: skip
     for key, value in reply.items():
         if key in shown:
             continue
@@ -145,6 +147,21 @@ def format_status(reply: dict[str, Any]) -> str:
     if realtime.get("warnings"):
         lines.append("real-time      not applied: " + ", ".join(realtime["warnings"]))
     return "\n".join(lines)
+
+
+def _process_lines(reply: dict[str, Any]) -> list[str]:
+    """Which process runs the loop and which answered, and what each knows of the other."""
+    plane = reply.get("control_plane")
+    if not isinstance(plane, dict):
+        return []
+    text = (
+        f"processes      loop {plane.get('loop_pid', '?')}, control plane {plane.get('pid', '?')}"
+    )
+    if plane.get("loop_alive") is False:
+        text += ": THE LOOP'S PROCESS HAS ENDED"
+    elif plane.get("loop_stalled"):
+        text += f": the loop has published nothing for {plane.get('loop_status_age_s', '?')} s"
+    return [text]
 
 
 def format_reply(cmd: str, reply: dict[str, Any]) -> str:
