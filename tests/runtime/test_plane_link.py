@@ -20,6 +20,7 @@ from irb6_hil.runtime.plane_link import (
     MAX_MESSAGE_BYTES,
     REPLY,
     STATUS,
+    TAKEN,
     PlaneLink,
     encode_json,
     link_pair,
@@ -53,8 +54,9 @@ def _received(sock: socket.socket) -> list[bytes]:
 
 
 def test_commands_are_applied_once_and_replied_to_after_the_status() -> None:
-    """A valid command is applied on poll; publish sends the status first, then the reply with
-    the command's id; a command past its deadline is refused as expired, never applied."""
+    """A valid command is applied on poll, and the plane is told it was taken before it is
+    applied; publish sends the status first, then the reply with the command's id; a command past
+    its deadline is refused as expired, never applied (nor reported taken)."""
     clock = FakeClock()
     link, plane = _linked(clock)
     applied: list[tuple[str, dict[str, Any]]] = []
@@ -71,10 +73,11 @@ def test_commands_are_applied_once_and_replied_to_after_the_status() -> None:
     assert applied == [("start", {"x": 1})]
     link.publish(lambda: {"state": "RUNNING", "cycles": 3})
     messages = _received(plane)
-    assert [m[:1] for m in messages] == [STATUS, REPLY, REPLY]
-    assert json.loads(messages[0][1:]) == {"state": "RUNNING", "cycles": 3}
-    assert json.loads(messages[1][1:]) == {"id": 7, "reply": {"ok": True, "state": "RUNNING"}}
-    expired = json.loads(messages[2][1:])
+    assert [m[:1] for m in messages] == [TAKEN, STATUS, REPLY, REPLY]
+    assert json.loads(messages[0][1:]) == {"id": 7}
+    assert json.loads(messages[1][1:]) == {"state": "RUNNING", "cycles": 3}
+    assert json.loads(messages[2][1:]) == {"id": 7, "reply": {"ok": True, "state": "RUNNING"}}
+    expired = json.loads(messages[3][1:])
     assert expired["id"] == 8 and not expired["reply"]["ok"]
     assert "expired" in expired["reply"]["error"]
     assert link.expired == 1 and link.lost is None
@@ -124,7 +127,8 @@ def test_a_silent_or_closed_plane_is_lost_once() -> None:
 
 def test_the_plane_queue_sends_a_task_as_its_mapping_and_refuses_what_will_not_fit() -> None:
     """A start's validated TaskConfig crosses as its JSON mapping (the loop validates it again);
-    a command larger than the link takes is answered with an error at once, not sent."""
+    once the loop says it took the command, the waiter can no longer give up on it; a command
+    larger than the link takes is answered with an error at once, not sent."""
     sent: list[bytes] = []
     queue = ForwardingQueue(lambda m: sent.append(m) or True, 4, reply_timeout_s=5.0)
     pending = queue.submit("start", {"task_config": TaskConfig(), "task_name": "t.yaml"})
@@ -133,6 +137,8 @@ def test_the_plane_queue_sends_a_task_as_its_mapping_and_refuses_what_will_not_f
     assert message["cmd"] == "start" and message["args"]["task_config"] == TaskConfig().model_dump(
         mode="json"
     )
+    queue.taken({"id": message["id"]})
+    assert not pending.cancel()  # taken by the loop: the server waits for its reply
     queue.answer({"id": message["id"], "reply": {"ok": True}})
     assert pending.done and pending.reply == {"ok": True}
     huge = queue.submit("start", {"blob": "x" * MAX_MESSAGE_BYTES})

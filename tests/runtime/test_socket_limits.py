@@ -230,7 +230,7 @@ def test_a_dead_socket_thread_stops_the_motion_and_starves_the_watchdog(
         assert send_request(daemon.socket_path, "start")["ok"]
         assert wait_for(lambda: "WATCHDOG=1" in notifier.messages, 10.0)
         _kill_socket_thread(daemon)
-        assert wait_for(lambda: "STATUS=control socket lost" in notifier.messages, 10.0)
+        assert wait_for(lambda: "STATUS=control plane lost" in notifier.messages, 10.0)
         fed = notifier.messages.count("WATCHDOG=1")
         cycles = daemon.scheduler.cycles
         assert wait_for(lambda: daemon.scheduler.cycles > cycles + 30, 10.0)

@@ -47,6 +47,7 @@ from irb6_hil.runtime.plane_link import (
     REPLY,
     SERVING,
     STATUS,
+    TAKEN,
     WRITER,
     PlaneInit,
     WriterMessage,
@@ -138,6 +139,8 @@ class ControlPlane:
                 self._status_data, self._status_at = data[1:], time.monotonic()
                 # a loop that is stopping closes its drivers and log without cycling: no stall
                 self._status_seen = b'"stopping":true' not in data
+            elif kind == TAKEN:
+                self.queue.taken(json.loads(data[1:]))
             elif kind == REPLY:
                 self.queue.answer(json.loads(data[1:]))
             elif kind == WRITER:

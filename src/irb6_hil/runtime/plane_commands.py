@@ -4,8 +4,9 @@ The control socket server (:mod:`irb6_hil.runtime.control_socket`) is the same i
 placements; here its :class:`CommandQueue` forwards each command over the link at once and hands
 the loop's reply back when it arrives. Every command carries a deadline: the loop refuses one it
 takes after that (``expired``), so a command whose client was told "no answer" is never applied
-later. The deadline is ``reply_timeout_s`` minus :data:`DEADLINE_MARGIN_NS`, so a command the loop
-does apply is answered before the server gives up on it.
+later. The deadline is ``reply_timeout_s`` minus :data:`DEADLINE_MARGIN_NS`, so the loop's word
+that it has taken a command (``taken``) arrives before the server would give up on it; from then
+on the server waits for the reply, however long the command takes.
 """
 
 from __future__ import annotations
@@ -56,6 +57,16 @@ class ForwardingQueue(CommandQueue):
                 self._waiting.pop(command_id, None)
             return None
         return pending
+
+    def taken(self, message: Mapping[str, Any]) -> None:
+        """The loop has begun applying a command (link thread): its waiter now waits for the
+        reply instead of giving up at reply_timeout_s, as with the loop in this process."""
+        command_id = message.get("id")
+        with self._lock:
+            pending = self._waiting.get(command_id) if isinstance(command_id, int) else None
+        if pending is not None:
+            with pending.lock:
+                pending.taken = not pending.cancelled
 
     def answer(self, message: Mapping[str, Any]) -> None:
         """A reply from the loop (link thread); a late one, whose waiter gave up, is dropped."""

@@ -4,7 +4,8 @@ One ``AF_UNIX`` ``SOCK_SEQPACKET`` socket pair: every message arrives whole or n
 at most :data:`MAX_MESSAGE_BYTES` long, and its first byte says what it is.
 
 loop -> plane: ``I`` start-up (pickled :class:`PlaneInit`), ``S`` status snapshot (JSON),
-``R`` a command's reply (JSON ``{"id", "reply"}``), ``W`` a recorder's writer job (pickled, with the
+``T`` a command taken (JSON ``{"id"}``: its reply will come, however long it takes), ``R`` its
+reply (JSON ``{"id", "reply"}``), ``W`` a recorder's writer job (pickled, with the
 ring's fd), ``Q`` the loop has ended: finish and exit.
 
 plane -> loop: ``K`` serving (or ``E`` + why not, then it exits), ``C`` a command (JSON
@@ -39,7 +40,7 @@ from irb6_hil.record.writer_side import WriterJob
 from irb6_hil.runtime.config import RuntimeConfig
 from irb6_hil.runtime.protocol import LOOP_COMMANDS, json_default
 
-INIT, STATUS, REPLY, WRITER, QUIT = b"I", b"S", b"R", b"W", b"Q"
+INIT, STATUS, TAKEN, REPLY, WRITER, QUIT = b"I", b"S", b"T", b"R", b"W", b"Q"
 SERVING, FAILED, COMMAND, BEAT = b"K", b"E", b"C", b"H"
 # Below the kernel's default socket buffer (212992 bytes), which bounds one SEQPACKET message.
 MAX_MESSAGE_BYTES = 160 * 1024
@@ -165,6 +166,9 @@ class PlaneLink:
             self.expired += 1
             reply: dict[str, Any] = {"ok": False, "error": "expired before the loop took it"}
         else:
+            # the waiter must not give up on a command being applied (a reset that waits for a
+            # drive): say so before applying it, as the thread server sees ``taken``
+            self._send(encode_json(TAKEN, {"id": command_id}), count_drop=False)
             reply = apply(name, args)
         self._replies.append(encode_json(REPLY, {"id": command_id, "reply": reply}))
         return 1
