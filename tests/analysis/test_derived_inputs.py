@@ -47,7 +47,7 @@ def _run(config_dir: Path, directory: Path) -> tuple[Path, dict[str, list[Any]]]
             if k == 10:
                 cycle.command("start", {})
             stepper.step()
-            seen["joints"].append(cycle._joints.copy())
+            seen["joints"].append(cycle.pose.joints_rad.copy())
         assert cycle.recorder is not None
         run_dir = cycle.recorder.run_dir
     finally:

@@ -199,7 +199,7 @@ def test_surface_step_in_contact_recover_then_reset_then_start(
             cycle.command("reset", {})
         reply = cycle.command("recover", {})
         assert reply["state"] == "RECOVERING" and reply["direction"] == "+z"
-        start = cycle._tool.copy()
+        start = cycle.pose.tool_m.copy()
         velocities: list[np.ndarray] = []
         while cycle.state == "RECOVERING":
             stepper.step()
@@ -207,7 +207,7 @@ def test_surface_step_in_contact_recover_then_reset_then_start(
             assert len(velocities) < 5 * 120
         _until(stepper, lambda: cycle.state == "FAULT", 1.0)
         assert not cycle.supervisor.drives_enabled
-        moved = cycle._tool - start
+        moved = cycle.pose.tool_m - start
         safety = cycle.config.safety
         assert 0.003 < moved[2] < safety.recovery_distance_m  # relieved after the 5 mm step
         assert np.abs(moved[:2]).max() < 1e-3  # not dragged across the surface

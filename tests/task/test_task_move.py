@@ -137,14 +137,14 @@ def test_move_to_start_on_the_data_path(config_dir: Path, tmp_path: Path) -> Non
     cycle.open()
     try:
         stepper.step()
-        z0 = float(cycle._tool[2])
+        z0 = float(cycle.pose.tool_m[2])
         assert cycle.command("start", {"task_config": task})["phase"] == "move"
         tool, speeds, move_cycles = [], [], 0
         while not (cycle.task_done() and cycle.is_stopped()):
             stepper.step()
             if cycle.task.phase is Phase.MOVE:
                 move_cycles += 1
-                tool.append(cycle._tool.copy())
+                tool.append(cycle.pose.tool_m.copy())
                 speeds.append(float(np.linalg.norm(cycle.ctx.command.cart_velocity)))
             assert cycle.state != "FAULT", cycle.supervisor.last_trip
             assert stepper.index < 6000

@@ -1,23 +1,28 @@
 """The data path's flight-recorder side: open the recorder, fill the cycle's record after the
 drives have their command, and pass the supervisor's events to the log and the recorder.
 
-Everything here but ``_open_recorder`` runs on the loop thread inside ``step``: copies into the
-preallocated ``CycleRecord`` and a ring-buffer write (the recorder's own thread writes the file).
+Everything here but :func:`open_recorder` runs on the loop thread inside ``step``: copies into
+the preallocated ``CycleRecord`` and a ring-buffer write (the recorder's own thread writes the
+file).
 """
 
 from __future__ import annotations
 
+import math
 import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from irb6_hil import __version__
-from irb6_hil.errors import SafetyTrip
+from irb6_hil.config.schema import Irb6Config
+from irb6_hil.drivers.base import ForceSensor
 from irb6_hil.record import Recorder, RecordLayout
-from irb6_hil.runtime.cycle_api import SlotInfo
-from irb6_hil.runtime.cycle_state import CycleState
-from irb6_hil.safety import SupervisorState, reasons
+from irb6_hil.record.replay_inputs import InputResiduals
+from irb6_hil.runtime.cycle_data import CycleResults
+from irb6_hil.safety import SafetyEvent, reasons
 from irb6_hil.safety.events import EVENT_STATE, EVENT_TRIP
 
 # Trips kept in ``trips`` for ``irb6-hil sim`` and tests; the log holds every one. The supervisor
@@ -25,28 +30,33 @@ from irb6_hil.safety.events import EVENT_STATE, EVENT_TRIP
 MAX_KEPT_TRIPS = 64
 
 
-class CycleRecording(CycleState):
-    """The recording part of :class:`~irb6_hil.runtime.cycle.DataPathCycle`."""
+def open_recorder(
+    config: Irb6Config, config_path: Path | None, loop_clock_ns: Callable[[], int]
+) -> Recorder:
+    """The flight recorder for ``config``, opened (start-up: creates the run directory)."""
+    layout = RecordLayout(n_motors=5, n_joints=5, clamp_names=reasons.CLAMP_NAMES)
+    recorder = Recorder(
+        config.record,
+        layout,
+        rate_hz=config.runtime.rate_hz,
+        resolved_config_json=config.model_dump_json(),
+        config_file=config_path,
+        run_metadata={"software_version": __version__},
+        loop_clock_ns=loop_clock_ns,
+    )
+    recorder.open()
+    return recorder
 
-    def _open_recorder(self) -> None:
-        layout = RecordLayout(n_motors=5, n_joints=5, clamp_names=reasons.CLAMP_NAMES)
-        self.recorder = Recorder(
-            self.config.record,
-            layout,
-            rate_hz=self.config.runtime.rate_hz,
-            resolved_config_json=self.config.model_dump_json(),
-            config_file=self.config_path,
-            run_metadata={"software_version": __version__},
-            loop_clock_ns=self.loop_clock_ns,
-        )
-        self.recorder.open()
-        self._rec = self.recorder.new_record()
 
-    def _drain_events(self) -> None:
-        events = self.supervisor.drain_events()
-        if not events:
-            return
-        recorder = self.recorder
+class EventLog:
+    """The supervisor's events to the structured log and the recorder; the first trips kept."""
+
+    def __init__(self, log: Any) -> None:
+        self._log = log  # a structlog logger
+        self.trips: list[dict[str, str | int]] = []  # the first MAX_KEPT_TRIPS, as logged
+
+    def write(self, events: list[SafetyEvent], recorder: Recorder | None) -> None:
+        """Log ``events`` (real-time in the common case: no events, nothing done)."""
         for event in events:
             fields = event.fields()
             getattr(self._log, event.log_level)(f"safety.{event.kind}", **fields)
@@ -61,17 +71,28 @@ class CycleRecording(CycleState):
             else:
                 recorder.log(3, f"{event.kind}: {event.reason} {event.message}".strip())
 
-    def _record(self, slot: SlotInfo, sample: Any, motors: Any, started_ns: int) -> None:
-        recorder, rec = self.recorder, self._rec
-        if recorder is None or rec is None:
-            return
-        out = self.controller.out
-        command = self.ctx.command
+
+class CycleRecording:
+    """Fills the recorder's ``CycleRecord`` from one cycle's :class:`CycleResults`."""
+
+    def __init__(self, recorder: Recorder, sensor: ForceSensor, counts_per_rev: int) -> None:
+        self._recorder = recorder
+        self._rec = recorder.new_record()
+        self._sensor = sensor  # the residuals ask it how it turned counts into floats
+        self._inputs = InputResiduals(counts_per_rev)
+        self._counts_per_rad = counts_per_rev / (2.0 * math.pi)
+        self._counts_f = np.zeros(5)  # encoder counts as floats, scratch
+
+    def record(self, r: CycleResults, started_ns: int) -> bool:
+        """The cycle into the ring (real-time). True when the recorder asks for a trip because
+        it is losing cycles."""
+        recorder, rec, slot = self._recorder, self._rec, r.slot
+        sample, motors, out, setpoint = r.sample, r.motors, r.control, r.setpoint
         rec.cycle_index = slot.index
         rec.log_time_ns = slot.deadline_ns
         rec.sensor_counts[:] = sample.raw
-        rec.sensor_wrench[:3] = self.estimator.force_n
-        rec.sensor_wrench[3:] = self.estimator.moment_n_m
+        rec.sensor_wrench[:3] = r.force_n
+        rec.sensor_wrench[3:] = r.moment_n_m
         rec.sensor_fresh = bool(sample.fresh)
         rec.sensor_status = int(sample.status)
         rec.motor_velocity[:] = motors.velocity_rad_s
@@ -80,13 +101,18 @@ class CycleRecording(CycleState):
         rec.motor_flags[0] = motors.fresh
         rec.motor_flags[1] = motors.enabled
         rec.motor_flags[2] = motors.fault
-        rec.joint_position[:] = self._joints
-        rec.tool_position[:] = self._tool
+        rec.joint_position[:] = r.pose.joints_rad
+        rec.tool_position[:] = r.pose.tool_m
         # Replay inputs: the XOR of the floats the data path consumed with what the logged
         # integers give (zero for our drivers); joint and tool velocities the loader derives.
-        sensor = self.drivers.force_sensor if self.drivers is not None else None
         self._inputs.fill(
-            rec, recorder, sensor, sample.wrench, motors.position_rad, slot.period_s, slot.wake_ns
+            rec,
+            recorder,
+            self._sensor,
+            sample.wrench,
+            motors.position_rad,
+            slot.period_s,
+            slot.wake_ns,
         )
         rec.ctl_e[:] = out.e
         rec.ctl_e_dot[:] = out.e_dot
@@ -99,27 +125,19 @@ class CycleRecording(CycleState):
         rec.ctl_xr[:] = out.xr
         rec.ctl_xc[:] = out.xc
         rec.ctl_engaged[:] = out.engaged
-        setpoint = self.task.setpoint
         rec.setpoint_position[:] = setpoint.path_position
         rec.setpoint_force[:] = setpoint.force_setpoint
-        rec.cmd_cartesian_raw[:] = self._cart_command
-        rec.cmd_cartesian[:] = command.cart_velocity
-        rec.cmd_motor_raw[:] = self._motor_command_raw
-        rec.cmd_motor[:] = command.motor_velocity
-        rec.safety_clamps = self.supervisor.record.clamp_mask
+        rec.cmd_cartesian_raw[:] = r.raw.cartesian_m_per_s
+        rec.cmd_cartesian[:] = r.command.cart_velocity
+        rec.cmd_motor_raw[:] = r.raw.motor_rad_s
+        rec.cmd_motor[:] = r.command.motor_velocity
+        rec.safety_clamps = r.clamps
         rec.deadline_ns = slot.deadline_ns
         rec.wake_latency_ns = slot.wake_ns - slot.deadline_ns
         rec.skipped_slots = slot.skipped
         rec.overrun = slot.overrun
-        rec.supervisor_state = self.supervisor.state.value
-        rec.task_phase = self.task.phase.value if self._task_active else "idle"
+        rec.supervisor_state = r.state
+        rec.task_phase = r.phase
         rec.compute_ns = time.perf_counter_ns() - started_ns
         recorder.record(rec)
-        if recorder.loss_trip_requested and self.supervisor.state is SupervisorState.RUNNING:
-            self.supervisor.trip(
-                SafetyTrip(
-                    reasons.RECORDER_LOSS,
-                    self.config.safety.categories.recorder_loss,
-                    "the flight recorder is losing cycles",
-                )
-            )
+        return recorder.loss_trip_requested
