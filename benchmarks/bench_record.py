@@ -37,8 +37,7 @@ from benchmarks.notes import hand_notes
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.config import load_config
 from irb6_hil.record import CYCLE_TOPICS, RecordConfig
-from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 
 RATE_HZ = 120.0
 CYCLES_PER_HOUR = int(3600 * RATE_HZ)
@@ -76,8 +75,7 @@ def daemon_path_log(run_dir: Path, seconds: float, overrides: Sequence[str] = ()
         CONFIG,
         [f"record.directory={run_dir}", "task.slide_distance_m=0.03", *overrides],
     )
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle, stepper = offline_cycle(config)
     cycle.open()
     try:
         while stepper.index < seconds * RATE_HZ:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from irb6_hil.config import load_config
 from irb6_hil.runtime.cycle import DataPathCycle
+from irb6_hil.runtime.cycle_factory import offline_cycle
 from irb6_hil.runtime.offline import OfflineStepper
 from irb6_hil.sim.faults import parse_fault_spec
 
@@ -33,7 +34,6 @@ def open_offline_cycle(
     config = load_config(config_file, list(overrides))
     if faults:
         config = config.model_copy(update={"faults": tuple(parse_fault_spec(f) for f in faults)})
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle, stepper = offline_cycle(config)
     cycle.open()
     return cycle, stepper

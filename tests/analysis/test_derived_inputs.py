@@ -13,16 +13,14 @@ from irb6_hil.record.derived import LazyColumns, robot_model
 from irb6_hil.record.replay_inputs import conversions_at, rebuild_period, rebuild_wrench
 from irb6_hil.record.signals import CARTESIAN, COMMAND, JOINTS, MOTORS, SENSOR, TIMING
 from irb6_hil.robot.motors import MotorMap
-from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 from irb6_hil.units import apply_xor, counts_to_wrench, xor_bits
 
 
 def _run(config_dir: Path, directory: Path) -> tuple[Path, dict[str, list[Any]]]:
     """300 cycles of the paper task on sim-daq, a tare at cycle 5; what the loop saw per cycle."""
     config = load_config(config_dir / "sim.yaml", [f"record.directory={directory}"])
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle, stepper = offline_cycle(config)
     seen: dict[str, list[Any]] = {"joints": [], "motors": [], "wrench": []}
     cycle.open()
     assert cycle.drivers is not None

@@ -19,8 +19,7 @@ from irb6_hil.config import load_config
 from irb6_hil.drivers.hardware_enable import HardwareEnable, HardwareEnableConfig
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import DriverIOError, Irb6Error
-from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 from irb6_hil.sim.faults import parse_fault_spec
 from tests.drivers.fakes import FakeEnableLine
 
@@ -118,8 +117,7 @@ class Rig:
         config = config.model_copy(update={"faults": tuple(parse_fault_spec(f) for f in faults)})
         self.journal: list[str] = []
         self.line = FakeEnableLine(self.journal)
-        self.cycle = DataPathCycle(config, drivers_factory=self._drivers)
-        self.stepper = OfflineStepper(self.cycle, config.runtime.rate_hz)
+        self.cycle, self.stepper = offline_cycle(config, drivers_factory=self._drivers)
         self.cycle.open()
         self.stepper.step()
 

@@ -60,7 +60,7 @@ def udp_peer() -> Iterator[str]:
 
 def test_paper_flat_with_the_peer_in_another_process(udp_peer: str, tmp_path: Path) -> None:
     """The daemon's data path against drives in another process: no trip, the paper's numbers."""
-    from irb6_hil.runtime.cycle import DataPathCycle
+    from irb6_hil.runtime.cycle_factory import offline_cycle
     from irb6_hil.runtime.offline import run_task
 
     overrides = [
@@ -71,5 +71,5 @@ def test_paper_flat_with_the_peer_in_another_process(udp_peer: str, tmp_path: Pa
         f"drivers.can.channel={udp_peer}",
     ]
     config = load_config(REPO / "config/socketcan.yaml", overrides, check_stability=False)
-    snapshot = run_task(DataPathCycle(config), config.runtime.rate_hz)
+    snapshot = run_task(*offline_cycle(config))
     assert_paper_flat_run(snapshot)

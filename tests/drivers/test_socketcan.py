@@ -117,12 +117,12 @@ def test_daemon_and_peer_processes(peer_process: subprocess.Popen[str]) -> None:
 def test_paper_flat_over_socketcan(paper_peer: subprocess.Popen[str], tmp_path: Path) -> None:
     """The paper's flat task through the daemon's data path, drives and sensor in the peer process:
     no trip, and issue 2's numbers (as tests/runtime/test_cycle_backends.py asks in-process)."""
-    from irb6_hil.runtime.cycle import DataPathCycle
+    from irb6_hil.runtime.cycle_factory import offline_cycle
     from irb6_hil.runtime.offline import run_task
 
     # A 100 mm slide instead of 300 mm: each cycle runs as plain Python in an emulated guest
     # (about 0.15 s a cycle), and a second of sliding shows the held force and the friction.
     overrides = [f"record.directory={tmp_path}", "task.slide_distance_m=0.1"]
     config = load_config(REPO / "config/socketcan.yaml", overrides, check_stability=False)
-    snapshot = run_task(DataPathCycle(config), config.runtime.rate_hz)
+    snapshot = run_task(*offline_cycle(config))
     assert_paper_flat_run(snapshot)

@@ -23,8 +23,7 @@ from irb6_hil.cli import main
 from irb6_hil.config import load_config
 from irb6_hil.record import RecordConfig
 from irb6_hil.record.signals import CYCLE_TOPICS, EVENTS, TIMING
-from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 
 RATE_HZ = 120.0
 PERIOD_NS = round(1e9 / RATE_HZ)
@@ -61,8 +60,7 @@ def test_daemon_run_log_opens_in_every_reader(
     """The data path's log (paper task, 900 cycles): every reader reads every cycle; wall-clock
     times one period apart."""
     config = load_config(config_dir / "paper-flat.yaml", [f"record.directory={tmp_path}"])
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle, stepper = offline_cycle(config)
     started = time.time_ns()
     cycle.open()  # the recorder opens here: the run's start
     opened = time.time_ns()

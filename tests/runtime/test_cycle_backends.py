@@ -10,7 +10,7 @@ from tests.offline import CAN_VIRTUAL_BUS
 from tests.paper_checks import assert_paper_flat_run
 
 from irb6_hil.config import load_config
-from irb6_hil.runtime.cycle import DataPathCycle
+from irb6_hil.runtime.cycle_factory import offline_cycle
 from irb6_hil.runtime.offline import run_task
 
 BACKENDS = {
@@ -26,7 +26,7 @@ def run_paper_flat(config_dir: Path, tmp_path: Path, overrides: list[str]) -> di
         config_dir / "paper-flat.yaml",
         [*overrides, f"record.directory={tmp_path}", "safety.joint_limit_margin_rad=0.0"],
     )
-    return run_task(DataPathCycle(config), config.runtime.rate_hz)
+    return run_task(*offline_cycle(config))
 
 
 @pytest.mark.parametrize("backend", list(BACKENDS))

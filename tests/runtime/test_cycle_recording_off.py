@@ -9,7 +9,7 @@ from structlog.testing import capture_logs
 
 from irb6_hil.config import load_config
 from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 
 
 def test_disabled_recorder_writes_nothing_and_warns(config_dir: Path, tmp_path: Path) -> None:
@@ -21,8 +21,7 @@ def test_disabled_recorder_writes_nothing_and_warns(config_dir: Path, tmp_path: 
         config_dir / "sim.yaml",
         ["record.enabled=false", f"record.directory={logs_dir}", "task.slide_distance_m=0.02"],
     )
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle, stepper = offline_cycle(config)
     with capture_logs() as logs:
         cycle.open()
     try:
@@ -35,9 +34,11 @@ def test_disabled_recorder_writes_nothing_and_warns(config_dir: Path, tmp_path: 
     assert any(e["event"] == "record.disabled" and e["log_level"] == "warning" for e in logs)
     assert not logs_dir.exists()
 
-    enabled = DataPathCycle(load_config(config_dir / "sim.yaml", [f"record.directory={logs_dir}"]))
+    enabled, stepper = offline_cycle(
+        load_config(config_dir / "sim.yaml", [f"record.directory={logs_dir}"])
+    )
     enabled.open()
-    OfflineStepper(enabled, config.runtime.rate_hz).step()
+    stepper.step()
     enabled.close()
     assert list(logs_dir.rglob("*.mcap"))
 

@@ -8,8 +8,7 @@ import pytest
 
 from irb6_hil.config import load_config
 from irb6_hil.errors import Irb6Error
-from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 
 
 def test_a_started_task_leaving_the_workspace_is_refused_and_nothing_moves(
@@ -21,8 +20,7 @@ def test_a_started_task_leaving_the_workspace_is_refused_and_nothing_moves(
         config_dir / "sim.yaml", ["record.enabled=false", f"record.directory={tmp_path}"]
     )
     too_long = config.task.model_copy(update={"slide_distance_m": 1.0})
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle, stepper = offline_cycle(config)
     cycle.open()
     try:
         stepper.step()

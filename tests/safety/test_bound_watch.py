@@ -10,8 +10,7 @@ from safety_helpers import make_supervisor, nominal_context, safety_config, set_
 from structlog.testing import capture_logs
 
 from irb6_hil.config import load_config
-from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 from irb6_hil.safety import SupervisorState
 from irb6_hil.safety.events import ADAPTIVE_NAMES, EVENT_BOUND_HELD
 
@@ -69,8 +68,7 @@ def test_the_daemon_warns_of_kp_at_its_bound_in_the_paper_task(
          "safety.adaptation_bound_warn_s=0.05"],
     )  # fmt: skip
     with capture_logs() as logs:
-        cycle = DataPathCycle(config)
-        stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+        cycle, stepper = offline_cycle(config)
         cycle.open()
         try:
             cycle.command("start", {})

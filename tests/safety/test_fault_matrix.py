@@ -23,7 +23,7 @@ from irb6_hil.config.schema import Irb6Config
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import Irb6Error
 from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 from irb6_hil.sim.faults import parse_fault_spec
 
 FAULT_AT_S = 3.2  # in the settle phase (contact at about 1.0 s, sliding from about 3.5 s)
@@ -113,8 +113,7 @@ def _run(config_dir: Path, tmp_path: Path, case: Case) -> tuple[Observation, Dat
     )
     config = config.model_copy(update={"faults": (parse_fault_spec(case.spec),)})
     observation = Observation()
-    cycle = DataPathCycle(config, drivers_factory=_recording_drivers(observation))
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle, stepper = offline_cycle(config, drivers_factory=_recording_drivers(observation))
     fault_at = parse_fault_spec(case.spec).at_s
     ceiling = np.array(config.safety.force_ceiling_n)
 
@@ -127,7 +126,7 @@ def _run(config_dir: Path, tmp_path: Path, case: Case) -> tuple[Observation, Dat
         observation.down_speeds.append(max(0.0, -float(cycle.ctx.command.cart_velocity[2])))
         observation.contact.append(bool(cycle.controller.out.contact[2]))
         observation.motor_peaks.append(float(np.max(np.abs(cycle.ctx.command.motor_velocity))))
-        if observation.fault_cycle is None and cycle._fault_time_s >= fault_at:
+        if observation.fault_cycle is None and stepper.clock.elapsed_s >= fault_at:
             observation.fault_cycle = index
         over = bool(np.any(np.abs(cycle.ctx.force) > ceiling))
         if over and observation.first_over_ceiling is None:
@@ -239,7 +238,7 @@ def test_latched_fault_refuses_start_until_reset(config_dir: Path, tmp_path: Pat
         with pytest.raises(Irb6Error, match="reset refused"):
             cycle.command("reset", {})
         assert cycle.state == "FAULT"
-        stepper.run_until(lambda: cycle._fault_time_s > FAULT_AT_S + 1.7, 400)
+        stepper.run_until(lambda: stepper.clock.elapsed_s > FAULT_AT_S + 1.7, 400)
         assert cycle.command("reset", {})["state"] == "IDLE"
         assert cycle.command("start", {})["state"] == "RUNNING"
     finally:

@@ -247,7 +247,7 @@ def test_a_surface_rising_during_the_recovery_trips_it(config_dir: Path, tmp_pat
     try:
         cycle.command("start", {})
         _until(stepper, lambda: cycle.state == "FAULT", 8.0)
-        assert cycle._fault_time_s < SLIDING_AT_S + 0.3
+        assert stepper.clock.elapsed_s < SLIDING_AT_S + 0.3
         cycle.command("recover", {})
         _until(stepper, lambda: cycle.state != "RECOVERING", 1.0)
         assert cycle.state == "FAULT" and not cycle.supervisor.drives_enabled
@@ -306,7 +306,7 @@ def test_drive_fault_latches_until_a_fault_reset_after_its_cause(
             cycle.command("reset", {})
         with pytest.raises(Irb6Error, match=r"recover refused.*driver_fault.*not force-caused"):
             cycle.command("recover", {})
-        _until(stepper, lambda: cycle._fault_time_s > 4.25, 2.0)
+        _until(stepper, lambda: stepper.clock.elapsed_s > 4.25, 2.0)
         assert cycle.snapshot()["actuator"]["faults"] != 0  # still latched in the amplifier
         assert cycle.command("reset", {})["state"] == "IDLE"
         assert cycle.command("start", {})["state"] == "RUNNING"

@@ -15,8 +15,7 @@ import pytest
 
 from irb6_hil.config import load_config
 from irb6_hil.config.loader import validate
-from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 from irb6_hil.task.config import TaskConfig
 from irb6_hil.task.runner import Phase, TaskRunner, move_profile
 
@@ -132,8 +131,7 @@ def test_move_to_start_on_the_data_path(config_dir: Path, tmp_path: Path) -> Non
     task = config.task.model_copy(
         update={"start_position_m": (0.75, -0.11, 0.73), "slide_distance_m": 0.1}
     )
-    cycle = DataPathCycle(config)
-    stepper = OfflineStepper(cycle, config.runtime.rate_hz)
+    cycle, stepper = offline_cycle(config)
     cycle.open()
     try:
         stepper.step()

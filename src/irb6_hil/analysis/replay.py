@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import json
 import tempfile
+import time
 import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -342,11 +343,12 @@ def replay(
         sensor.open()
         return Drivers(sensor, actuator, DriverContext(cfg))
 
-    cycle = DataPathCycle(use, drivers_factory=drivers_factory)
     n = inputs.deadline_ns.shape[0]
+    loop_clock_ns: Callable[[], int] = time.monotonic_ns
     if n:  # the replay's own log starts at wall-clock now
         first_deadline = int(inputs.deadline_ns[0])
-        cycle.loop_clock_ns = lambda: first_deadline
+        loop_clock_ns = lambda: first_deadline  # noqa: E731
+    cycle = DataPathCycle(use, drivers_factory=drivers_factory, loop_clock_ns=loop_clock_ns)
     commands = logged_commands(run)
     matching = 0
     first_mismatch: int | None = None

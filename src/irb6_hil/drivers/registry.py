@@ -21,7 +21,7 @@ from importlib.metadata import entry_points
 from types import TracebackType
 from typing import TYPE_CHECKING, ClassVar
 
-from irb6_hil.drivers.base import Actuator, ForceSensor
+from irb6_hil.drivers.base import Actuator, ForceSample, ForceSensor, MotorState
 from irb6_hil.drivers.hardware_enable import (
     EnableLineFactory,
     HardwareEnable,
@@ -168,6 +168,12 @@ class Drivers:
     actuator: Actuator
     context: DriverContext
     hardware_enable: HardwareEnable = field(default_factory=lambda: HardwareEnable(None))
+
+    def read(self) -> tuple[MotorState, ForceSample]:
+        """One cycle's inputs (real-time): the actuator first, since it owns time (it steps a
+        simulated world or sends the SYNC the drives answer), then the force sensor, so that both
+        see the same step."""
+        return self.actuator.read(), self.force_sensor.read()
 
     def enable_power(self) -> None:
         """``start``/``recover``: raise the hardware enable, then the bus enable sequence; if

@@ -18,6 +18,9 @@ The cycle composes parts that each have one job and take what they need as argum
 run (``cycle_task``), the operator commands (``cycle_commands``, built once the drivers are open),
 the status snapshot (``cycle_status``) and the flight recorder (``cycle_recording``). The values
 they pass each other are the small dataclasses of ``cycle_data``.
+
+The cycle never reads the configuration's fault schedule: where faults are injected, whoever builds
+the cycle hands it drivers that inject them (``runtime.cycle_factory``, ``sim.fault_drivers``).
 """
 
 from __future__ import annotations
@@ -34,8 +37,7 @@ import structlog
 
 from irb6_hil.config.schema import Irb6Config
 from irb6_hil.control.controller import AdaptiveImpedanceController
-from irb6_hil.drivers.base import DriveState, ForceSample, MotorState, SensorStatus
-from irb6_hil.drivers.faults import FaultInjector
+from irb6_hil.drivers.base import DriveState, ForceSample, MotorState
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import DriverError, Irb6Error, SafetyTrip
 from irb6_hil.jit import JIT_AVAILABLE, UNAVAILABLE_REASON
@@ -46,6 +48,7 @@ from irb6_hil.runtime.cycle_commands import CommandTargets, OperatorCommands
 from irb6_hil.runtime.cycle_data import CycleResults, LoopError, Pose
 from irb6_hil.runtime.cycle_motion import MotionStage
 from irb6_hil.runtime.cycle_recording import CycleRecording, EventLog, open_recorder
+from irb6_hil.runtime.cycle_safety import SATURATION_STATUS, SafetyInputs
 from irb6_hil.runtime.cycle_status import CycleStatus
 from irb6_hil.runtime.cycle_task import TaskSession
 from irb6_hil.runtime.task_metrics import TaskMetricsTrace
@@ -58,15 +61,8 @@ from irb6_hil.safety import (
 )
 from irb6_hil.safety.recovery import RecoveryMotion
 from irb6_hil.sensing.estimator import WrenchEstimator
-from irb6_hil.sensing.health import EncoderJumpDetector, StuckChannelDetector
-from irb6_hil.sim.faults import FaultSchedule
 from irb6_hil.sim.runner import expected_duration_s
-from irb6_hil.task.runner import FORCE_PHASES, Phase, TaskRunner
-
-# Sensor status bits of a channel at its limit: the safety pipeline trips on them, the task's
-# metrics count them as saturated.
-SATURATION_STATUS = int(SensorStatus.SATURATED | SensorStatus.OUT_OF_RANGE)
-
+from irb6_hil.task.runner import TaskRunner
 
 _POWER_REMOVED = (DriveState.DISABLED, DriveState.CLOSED)
 
@@ -84,7 +80,9 @@ class DataPathCycle:
     ) -> None:
         self.config = config
         self.config_path = config_path
-        self._drivers_factory = drivers_factory  # replay and tests put their own drivers in
+        # The factory decides what the drivers are: real or simulated backends, fault-injecting
+        # wrappers (cycle_factory), replay's logged inputs, a test's instrumented drivers.
+        self._drivers_factory = drivers_factory
         # The clock of the slots' deadlines, for the recorder's wall-clock log times; the offline
         # stepper and replay give their simulated clock.
         self.loop_clock_ns = loop_clock_ns
@@ -114,8 +112,13 @@ class DataPathCycle:
         self.supervisor = Supervisor(config.safety, self.pipeline)
         self.recovery = RecoveryMotion(config.safety, config.controller.contact.off_threshold_n)
         self.ctx = SafetyContext.zeros(5)
-        self._stuck = StuckChannelDetector(config.safety.stuck_sensor_cycles)
-        self._encoder_check = EncoderJumpDetector(robot.motors.velocity_max_rad_s)
+        self._loop_error = LoopError()
+        self._inputs = SafetyInputs(
+            self.ctx,
+            self._loop_error,
+            config.safety.stuck_sensor_cycles,
+            robot.motors.velocity_max_rad_s,
+        )
         self.pose = Pose()
         self._motion = MotionStage(
             self.loop,
@@ -125,17 +128,10 @@ class DataPathCycle:
             self.ctx,
             position_gain_per_s=robot.position_loop.position_gain_per_s,
         )
-        self._loop_error = LoopError()
         self._events = EventLog(self._log)
         self._status = CycleStatus(self.supervisor, self._task, self.pose, self.estimator, self.ctx)
         self._commands: OperatorCommands | None = None  # built by open(), on the opened drivers
         self._recording: CycleRecording | None = None
-        self._injector: FaultInjector | None = None
-        self._faults = FaultSchedule(config.faults)
-        self._fault_time_s = 0.0
-        # A stall_cycle fault calls this with the stall in seconds; the offline stepper replaces
-        # it to turn the stall into skipped slots instead of sleeping.
-        self.stall_hook: Callable[[float], None] = time.sleep
         self.drivers: Drivers | None = None
         self.recorder: Recorder | None = None
         self._simulated_time = False
@@ -213,10 +209,6 @@ class DataPathCycle:
                 self._log.warning(
                     "jit.unavailable", reason=UNAVAILABLE_REASON, detail="kernels run as Python"
                 )
-            if len(self._faults):
-                self._injector = FaultInjector(drivers, self._faults)
-                for spec in self._injector.unsupported:
-                    self._log.warning("faults.unsupported", fault=spec)
             self._commands = OperatorCommands(self._command_targets(drivers))
             motors = drivers.actuator.read()
             self._estimate_pose(motors.position_rad)
@@ -233,7 +225,7 @@ class DataPathCycle:
             pipeline=self.pipeline,
             recovery=self.recovery,
             controller=self.controller,
-            stuck=self._stuck,
+            stuck=self._inputs.stuck,
             ctx=self.ctx,
             pose=self.pose,
             task=self._task,
@@ -264,8 +256,6 @@ class DataPathCycle:
         started_ns = time.perf_counter_ns()
         drivers = self.drivers
         assert drivers is not None, "step() before open()"
-        # Injected faults keep the wall clock's time line, as the log's time stamps do.
-        wall_dt = slot.period_s
         if self._simulated_time:
             # The simulated plant moved one period since the last cycle, however late the loop
             # woke on a busy host: the controller, the task and the log take that period
@@ -274,20 +264,15 @@ class DataPathCycle:
             slot = replace(slot, period_s=self.config.runtime.period_ns / 1e9)
         dt = slot.period_s
         self._cycles += 1
-        if len(self._faults):
-            self._apply_faults(drivers, wall_dt)
-        motors = drivers.actuator.read()
-        sample = drivers.force_sensor.read()
-        if not self._encoder_check.update(motors.position_rad, dt) and not self._loop_error.message:
-            axis = self._encoder_check.jump_axis + 1
-            self._loop_error.message = f"axis {axis}: encoder jumped faster than the motor can turn"
+        motors, sample = drivers.read()
+        self._inputs.check_encoders(motors.position_rad, dt)
         self._estimate_pose(motors.position_rad)
         force = self.estimator.update(sample.wrench, self.pose.joints_rad)
 
         control_error = self._motion.update(
             self._task, self.pose, force, dt, adapt=self._adapt_allowed
         )
-        self._fill_safety_context(slot, sample, motors)
+        self._inputs.fill(slot, sample, motors, self.pose, force, self.controller.out, self._task)
         self._trip_loop_errors(control_error)
         command = self.supervisor.guard(self.ctx)
         if self.supervisor.state is SupervisorState.STOPPING and not command.is_zero():
@@ -306,58 +291,10 @@ class DataPathCycle:
         self._after_guard()
         self._record(slot, sample, motors, started_ns)
 
-    def _apply_faults(self, drivers: Drivers, dt: float) -> None:
-        """Drive the fault schedule into the simulated devices and plant (simulated setups)."""
-        previous = self._fault_time_s
-        now = previous + dt
-        self._fault_time_s = now
-        if self._injector is not None:
-            self._injector.apply(now)
-        world = drivers.world
-        if world is not None:
-            environment = getattr(world.plant, "environment", None)
-            if environment is not None:
-                environment.offset_m = self._faults.surface_offset_m(now)
-        for fault in self._faults.started_between(previous, now):
-            if fault.kind == "stall_cycle" and fault.value is not None:
-                self.stall_hook(fault.value / 1000.0)
-
     def _estimate_pose(self, motor_position_rad: np.ndarray) -> None:
         pose = self.pose
         self._motor_map.motors_to_joints_into(motor_position_rad, pose.joints_rad)
         self._kinematics.tool_position_into(pose.joints_rad, pose.tool_m)
-
-    def _fill_safety_context(self, slot: SlotInfo, sample: ForceSample, motors: MotorState) -> None:
-        ctx = self.ctx
-        sensor_ok = sample.ok and self._stuck.update(sample.raw, sample.fresh)
-        if not sample.ok:
-            ctx.sensor_reason = sample.reason
-        elif not sensor_ok:
-            ctx.sensor_reason = f"force channel {self._stuck.stuck_channel} is stuck"
-        else:
-            ctx.sensor_reason = ""
-        ctx.measured_position[:] = self.pose.tool_m
-        ctx.force[:] = self.estimator.force_n
-        ctx.joint_positions[:] = self.pose.joints_rad
-        # f, kp, kd per axis: the trip watches f only, the bound_held warning all nine.
-        out = self.controller.out
-        ctx.adapt_at_bound[:3] = out.f_at_bound
-        ctx.adapt_at_bound[3:6] = out.kp_at_bound
-        ctx.adapt_at_bound[6:9] = out.kd_at_bound
-        ctx.dt = slot.period_s
-        ctx.sensor_fresh = sample.fresh
-        ctx.sensor_ok = sensor_ok
-        ctx.sensor_status = int(sample.status)
-        loop_error = self._loop_error.message
-        ctx.driver_fault = bool(motors.fault) or bool(loop_error)
-        ctx.driver_reason = motors.reason or loop_error
-        ctx.overrun = slot.overrun
-        ctx.skipped = slot.skipped
-        phase = self._task.runner.phase
-        ctx.in_contact = bool(self.controller.out.contact[2])
-        ctx.force_phase = (
-            self._task.active and phase in FORCE_PHASES and phase is not Phase.APPROACH
-        )
 
     def _trip_loop_errors(self, control_error: str) -> None:
         """Errors only the loop sees go to the supervisor in every state: it ignores repeats,

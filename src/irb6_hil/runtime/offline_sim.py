@@ -22,7 +22,7 @@ from irb6_hil.config.schema import Irb6Config
 from irb6_hil.metrics import PaperMetrics, compute_metrics
 from irb6_hil.record.codec import quantize
 from irb6_hil.runtime.cycle import DataPathCycle
-from irb6_hil.runtime.offline import OfflineStepper
+from irb6_hil.runtime.cycle_factory import offline_cycle
 from irb6_hil.sim.runner import surface_normal
 
 # Backends that never leave this process (CAN counts only on the virtual bus with its in-process
@@ -98,8 +98,7 @@ def run_daemon_path(
     the run's MCAP log there, as the daemon does (replayable)."""
     config = _for_simulation(config, record_dir)
     rate_hz = config.runtime.rate_hz
-    cycle = DataPathCycle(config, config_path)
-    stepper = OfflineStepper(cycle, rate_hz)
+    cycle, stepper = offline_cycle(config, config_path)
     trace = cycle.metrics_trace
     cycle.open()
     try:
