@@ -2,7 +2,7 @@
 
 Every cycle runs the stages in the order docs/design.md gives, and only here are they tied together:
 
-    read      actuator.read() (motor encoders), then force_sensor.read() (so both see one step)
+    read      drivers.read(): the motor encoders, then the force sensor (so both see one step)
     estimate  encoders -> joints -> forward kinematics (tool position, sensor rotation);
               the wrench from the sensor frame into the base frame
     control   task phase -> setpoint; the adaptive impedance controller -> xC, xC'; the world-
@@ -15,7 +15,8 @@ Commands from the control socket (start, stop, reset, recover, tare) arrive betw
 loop thread through :meth:`command`; nothing here blocks during ``step``.
 
 The cycle composes parts that each have one job and take what they need as arguments: the task
-run (``cycle_task``), the operator commands (``cycle_commands``, built once the drivers are open),
+run (``cycle_task``), the control stage (``cycle_motion``), the safety context's inputs
+(``cycle_safety``), the operator commands (``cycle_commands``, built once the drivers are open),
 the status snapshot (``cycle_status``) and the flight recorder (``cycle_recording``). The values
 they pass each other are the small dataclasses of ``cycle_data``.
 
