@@ -35,7 +35,7 @@ def _structlog_isolated(monkeypatch: pytest.MonkeyPatch) -> Iterator[None]:
 
     Whatever one test configures (a command run in-process, a quiet fixture) must not reach the
     next test of the same xdist worker: a filtering wrapper left at WARNING made
-    ``structlog.testing.capture_logs`` miss every info event of later tests (CI, stop 26), and a
+    ``structlog.testing.capture_logs`` miss every info event of later tests, and a
     logger cached on first use ignores capture_logs for good."""
     configure = structlog.configure
 

@@ -1,4 +1,6 @@
-"""Shared assertions: issue 2's acceptance numbers for a paper flat run through the daemon."""
+"""Shared assertions: the acceptance numbers of a paper flat run through the daemon's data path
+(sliding force -40 +/- 0.5 N, settling within 2 s, impact peak at most 60 N, friction within 10 %
+of mu = 0.3 times the normal force)."""
 
 from __future__ import annotations
 
@@ -6,7 +8,7 @@ from typing import Any
 
 
 def assert_paper_flat_run(snapshot: dict[str, Any]) -> None:
-    """The task ended without a trip and met issue 2's numbers (status snapshot of the cycle)."""
+    """The task ended without a trip and met the numbers above (status snapshot of the cycle)."""
     assert snapshot["state"] == "IDLE", snapshot["safety"]
     assert snapshot["safety"]["last_trip"] is None
     metrics = snapshot["metrics"]

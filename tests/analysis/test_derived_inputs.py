@@ -1,4 +1,4 @@
-"""Layout 2: replay inputs as XOR residuals against the drivers' conversions, derived signals."""
+"""Replay inputs logged as XOR residuals against the drivers' conversions; derived signals."""
 
 from __future__ import annotations
 

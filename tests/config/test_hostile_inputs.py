@@ -109,7 +109,7 @@ def test_run_refuses_with_one_message(
 def test_a_binary_file_is_refused(
     tmp_path: Path, config_dir: Path, content: bytes, where: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """A binary file is one message naming it (it used to be a UnicodeDecodeError traceback)."""
+    """A binary file is one message naming it, not a UnicodeDecodeError traceback."""
     path = _file(tmp_path, config_dir, content)
     assert main(["check-config", str(path)]) == 1
     err = capsys.readouterr().err
@@ -131,8 +131,8 @@ def test_fault_specs_are_checked_against_the_robot(
     tmp_path: Path, config_dir: Path, spec: str, message: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """--fault targets outside the robot's 5 motor axes, or written with non-ASCII digits, are
-    refused when parsed (exit 2, the spec named); they used to crash the loop thread at the
-    fault's time (IndexError in the simulated drive) or print a traceback (int('²'))."""
+    refused when parsed (exit 2, the spec named), rather than crashing the loop thread at the
+    fault's time (an IndexError in the simulated drive) or printing a traceback (int('²'))."""
     code = main(["run", "--config", str(config_dir / "sim.yaml"), "--fault", spec,
                  "--set", f"record.directory={tmp_path}"])  # fmt: skip
     err = capsys.readouterr().err

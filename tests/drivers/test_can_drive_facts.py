@@ -1,4 +1,4 @@
-"""Drive facts the CAN backend reads at start-up (issue 17): the velocity unit and factor group,
+"""Drive facts the CAN backend reads at start-up: the velocity unit and factor group,
 the mode display, the interpolation period. Pure functions with fake SDO and fake clocks first,
 then the backend against the strict peer in this process."""
 

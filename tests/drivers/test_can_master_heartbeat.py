@@ -1,4 +1,4 @@
-"""The daemon as heartbeat producer and the drives' watch on it (issue 16): 0x1016 and 0x6007
+"""The daemon as heartbeat producer and the drives' watch on it (CiA 301, 402): 0x1016 and 0x6007
 written at start-up and read back, heartbeats from the loop thread, config checked."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""An honest reset (issue 16): refused, naming the node, while a drive is silent, sends no TPDOs
+"""An honest reset: refused, naming the node, while a drive is silent, sends no TPDOs
 or is not operational; a drive that rebooted is configured again by the reset."""
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
-"""Drives as vendors ship them (issue 17), against the strict peer in this process: what the CAN
-backend must tolerate or refuse. A test still marked expected-to-fail asserts behaviour that issue
-asks for and that has not landed yet."""
+"""Drives as vendors ship them, against the strict peer in this process: what the CAN backend
+must tolerate or refuse. A test still marked expected-to-fail asserts behaviour the backend is
+asked for and does not have yet."""
 
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
 """JR3 start-up in the order the card needs (comedi jr3_pci.c's poll states, the jr3_pci.h
 notes on watchdogs, calibration CRC and offsets), against the emulated card on a virtual clock.
 
-Acceptance of issue 18: without firmware start-up fails naming the firmware; with a fake
-firmware it waits through the calibration phase, tares after it, and reads forces."""
+Without firmware start-up fails naming the firmware; with a fake firmware it waits through the
+calibration phase, tares after it, and reads forces."""
 
 from __future__ import annotations
 

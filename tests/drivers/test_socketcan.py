@@ -116,7 +116,7 @@ def test_daemon_and_peer_processes(peer_process: subprocess.Popen[str]) -> None:
 @pytest.mark.socketcan_task
 def test_paper_flat_over_socketcan(paper_peer: subprocess.Popen[str], tmp_path: Path) -> None:
     """The paper's flat task through the daemon's data path, drives and sensor in the peer process:
-    no trip, and issue 2's numbers (as tests/runtime/test_cycle_backends.py asks in-process)."""
+    no trip, and the paper's numbers (as tests/runtime/test_cycle_backends.py asks in-process)."""
     from irb6_hil.runtime.cycle_factory import offline_cycle
     from irb6_hil.runtime.offline import run_task
 

@@ -13,7 +13,7 @@ The rules, as that parser applies them to a channel's ``jsonschema`` (our own wo
 4. An array's ``items`` has one ``type``: ``boolean``, ``string`` (no ``contentEncoding``),
    ``number``, ``integer`` or ``object`` (rule 1 again). Anything else is refused.
 
-The project adds its own rule on top (issue 23): every property is listed in ``required``, so that
+The project adds its own rule on top: every property is listed in ``required``, so that
 a reader may rely on each field being there.
 
 ``fields`` returns what the parser makes of a valid schema: each message path a plot can name

@@ -31,7 +31,7 @@ def run_paper_flat(config_dir: Path, tmp_path: Path, overrides: list[str]) -> di
 
 @pytest.mark.parametrize("backend", list(BACKENDS))
 def test_paper_flat_over_backend(config_dir: Path, tmp_path: Path, backend: str) -> None:
-    """The task completes with no trip and meets issue 2's numbers over this backend."""
+    """The task completes with no trip and meets the paper's numbers over this backend."""
     snapshot = run_paper_flat(config_dir, tmp_path, BACKENDS[backend])
     assert_paper_flat_run(snapshot)
     assert snapshot["recorder"]["cycles_lost"] == 0

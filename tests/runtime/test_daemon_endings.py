@@ -52,7 +52,7 @@ def _needs_cycle_factory() -> None:
 
 def test_sighup_while_moving_is_a_controlled_stop_with_a_complete_log(tmp_path: Path) -> None:
     """SIGHUP (terminal closed, SSH lost) while the task moves: the same controlled stop as
-    SIGTERM, exit 0, the socket removed, the MCAP log finished (it used to die at once)."""
+    SIGTERM, exit 0, the socket removed, the MCAP log finished (SIGHUP's default kills at once)."""
     sock = tmp_path / "ctl.sock"
     proc = spawn(run_command(tmp_path, sock, "--autostart"), tmp_path)
     try:
@@ -135,8 +135,8 @@ def test_an_exception_in_the_loop_thread_is_a_controlled_stop_exit_1(tmp_path: P
 
 def test_exit_when_done_after_a_trip_exits_1_naming_it(tmp_path: Path) -> None:
     """--autostart --exit-when-done with a NaN force at 1 s: the trip (non_finite) ends the task,
-    and the daemon exits 1 once the stop has run out, saying which trip ended it (it used to
-    wait forever for a task that could not finish)."""
+    and the daemon exits 1 once the stop has run out, saying which trip ended it, rather than
+    waiting forever for a task that cannot finish."""
     sock = tmp_path / "ctl.sock"
     command = run_command(tmp_path, sock, "--autostart", "--exit-when-done",
                        "--fault", "1.0:nan_force:z", "--duration", "600")  # fmt: skip

@@ -149,7 +149,7 @@ def test_run_directories_are_created_exclusively(tmp_path: Path) -> None:
 
 def test_the_recorder_never_deletes_a_file_it_did_not_create(tmp_path: Path) -> None:
     """A log file of the same name already exists (another writer's, live): the recorder fails
-    to open it and says so, and the file is left as it was (it used to be unlinked)."""
+    to open it and says so, and the file is left as it was (not unlinked)."""
     config = RecordConfig(directory=str(tmp_path), per_run_directory=False)
     existing = tmp_path / "run-0001.mcap"
     existing.write_bytes(b"another daemon's live log")

@@ -1,4 +1,4 @@
-"""The control-socket attacks of issue 19, one test per row, against one real daemon.
+"""Attacks on the control socket, one test per attack, against one real daemon.
 
 `irb6-hil run` on the simulator runs as a subprocess (shared by the module's tests, so the suite
 stays quick on two cores) with a long task RUNNING. Each test sends its attack, checks that it got

@@ -25,7 +25,7 @@ from irb6_hil.sim.faults import (
 
 
 def test_the_issue_examples_parse() -> None:
-    """The examples of issue 7 as command-line specs."""
+    """Example specs, written as parse_fault_spec's docstring writes them, parse to their faults."""
     freeze = parse_fault_spec("3.2:freeze_force:z")
     assert (freeze.at_s, freeze.kind, freeze.target, freeze.duration_s) == (
         3.2,

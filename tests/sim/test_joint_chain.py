@@ -1,4 +1,5 @@
-"""The paper's experiments through the whole joint-space chain (issue 3)."""
+"""The paper's experiments through the whole joint-space chain: inverse Jacobian, five motor
+servos, encoders and forward kinematics."""
 
 from __future__ import annotations
 

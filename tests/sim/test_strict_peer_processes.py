@@ -1,11 +1,10 @@
 """The daemon (`irb6-hil run`, can backend) and the strict bus peer (`irb6-hil sim-peer --strict`)
 as two processes on one udp_multicast bus (interface-local IPv6 group, a port of each test's own).
 
-The normal task runs to the end, and the four failures issue 16 reported (reproduced here first,
-against the backend before that issue's fixes) stay fixed: category 0 on one drive's fault, a
-killed daemon, reset while the cause lasts, a rebooted drive. Drives are steered and watched
-through the peer's fault-injection pipe (irb6_hil.sim.peer_control); the daemon through its
-control socket. Waits are bounded liveness limits, not timing measurements.
+The normal task runs to the end, and four failures of a real bus are handled: category 0 on one
+drive's fault, a killed daemon, reset while the cause lasts, a rebooted drive. Drives are steered
+and watched through the peer's fault-injection pipe (irb6_hil.sim.peer_control); the daemon
+through its control socket. Waits are bounded liveness limits, not timing measurements.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Issue 17's acceptance across processes: the daemon (`irb6-hil run`, can backend) runs the flat
+"""Across processes: the daemon (`irb6-hil run`, can backend) runs the flat
 task to the end against strict drives as vendors ship them (`irb6-hil sim-peer --strict` with the
 mode display 50 ms late, TPDO3 enabled at boot, and another node on the bus sending its heartbeat
 and a TPDO), on one udp_multicast bus. Waits are bounded liveness limits, not timing measurements.

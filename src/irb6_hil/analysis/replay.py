@@ -2,10 +2,9 @@
 
 The recorder logs the data path's inputs as the integers they come from (sensor and encoder counts,
 wake-up times in ns) plus, per float, the XOR of its bits with what the drivers' conversion gives
-from those integers (``record.replay_inputs``; layout 1 logged the float64 bits on ``/irb6/input``),
-next to the sensor status, the motor flags and the slot timing, and the operator commands as
-``command`` events. Replay serves
-those inputs through two small drivers to a fresh :class:`~irb6_hil.runtime.cycle.DataPathCycle`,
+from those integers (``record.replay_inputs``), next to the sensor status, the motor flags and
+the slot timing, and the operator commands as ``command`` events. Replay serves those inputs
+through two small drivers to a fresh :class:`~irb6_hil.runtime.cycle.DataPathCycle`,
 cycle by cycle, applying each command between the same two cycles. With the logged configuration
 the motor commands come out bit for bit as logged (checked against the command channel's CRC-32
 digest); with another configuration the same inputs show what those gains would have commanded.

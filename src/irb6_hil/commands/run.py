@@ -60,7 +60,7 @@ def _build_cycle(config: Any, config_path: Path) -> Any:
         raise Irb6Error(
             "this build has no data-path cycle (irb6_hil.runtime.cycle_factory)"
         ) from err
-    return cycle_factory.build_cycle(config, config_path)  # the lead's ControlCycle
+    return cycle_factory.build_cycle(config, config_path)  # the daemon's ControlCycle
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -74,8 +74,8 @@ class SensorModelConfig(Section):
 class PlantConfig(Section):
     """Everything the simulator needs besides the controller."""
 
-    # cartesian: one servo per Cartesian axis (issue 2). joint: the whole chain through the
-    # inverse Jacobian, five motor servos, encoders and forward kinematics (issue 3).
+    # cartesian: one servo per Cartesian axis. joint: the whole chain through the inverse
+    # Jacobian, five motor servos, encoders and forward kinematics.
     chain: Literal["cartesian", "joint"] = "cartesian"
     servo: ServoConfig = ServoConfig()
     environment: EnvironmentConfig = EnvironmentConfig()
