@@ -16,16 +16,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from typing import TypeVar
 
 import structlog
 
-from irb6_hil.config.schema import Irb6Config
 from irb6_hil.drivers.faults import FaultInjector
 from irb6_hil.drivers.records import ForceSample, MotorState
 from irb6_hil.drivers.registry import Drivers
 from irb6_hil.sim.faults import FaultSchedule
 
-DriversFactory = Callable[[Irb6Config], Drivers]
+Config = TypeVar("Config")  # whatever the wrapped factory opens drivers from
 
 
 def wall_timeline(
@@ -86,17 +86,17 @@ class FaultInjectingDrivers(Drivers):
 
 
 def with_faults(
-    factory: DriversFactory,
+    factory: Callable[[Config], Drivers],
     schedule: FaultSchedule,
     elapsed_s: Callable[[], float],
     stall: Callable[[float], None],
-) -> DriversFactory:
+) -> Callable[[Config], Drivers]:
     """A drivers factory that opens ``factory``'s drivers and injects ``schedule`` into them;
     ``factory`` itself when the schedule is empty. Faults no device can produce are logged."""
     if not len(schedule):
         return factory
 
-    def open_with_faults(config: Irb6Config) -> Drivers:
+    def open_with_faults(config: Config) -> Drivers:
         drivers = FaultInjectingDrivers(factory(config), schedule, elapsed_s, stall)
         log = structlog.get_logger("irb6_hil.faults")
         for spec in drivers.unsupported:
