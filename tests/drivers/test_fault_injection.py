@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from irb6_hil.drivers import ActuatorFault, SensorStatus
-from irb6_hil.drivers.faults import FaultInjector
 from irb6_hil.drivers.registry import Drivers
+from irb6_hil.sim.fault_drivers import FaultInjector
 from irb6_hil.sim.faults import parse_fault_specs
 from tests.drivers.conftest import BACKENDS, open_backend
 from tests.drivers.fakes import FakePlant

@@ -1,7 +1,7 @@
 """Drivers: the force-sensor and actuator contracts, the registry, and the backends.
 
 Backends are imported lazily through :mod:`irb6_hil.drivers.registry`; importing this package
-loads only the contracts, the registry and the fault injector (no python-can, no canopen).
+loads only the contracts and the registry (no python-can, no canopen).
 """
 
 from __future__ import annotations
@@ -16,7 +16,6 @@ from irb6_hil.drivers.base import (
     MotorState,
     SensorStatus,
 )
-from irb6_hil.drivers.faults import FaultInjector
 from irb6_hil.drivers.registry import BACKENDS, Drivers, load_backend, open_drivers
 
 __all__ = [
@@ -26,7 +25,6 @@ __all__ = [
     "ActuatorStatus",
     "DriveState",
     "Drivers",
-    "FaultInjector",
     "ForceSample",
     "ForceSensor",
     "MotorState",
