@@ -167,7 +167,12 @@ def with_faults(
         return factory
 
     def open_with_faults(config: Config) -> Drivers:
-        drivers = FaultInjectingDrivers(factory(config), schedule, elapsed_s, stall)
+        inner = factory(config)
+        try:
+            drivers = FaultInjectingDrivers(inner, schedule, elapsed_s, stall)
+        except BaseException:  # the opened drivers are released; the error propagates
+            inner.close()
+            raise
         log = structlog.get_logger("irb6_hil.faults")
         for spec in drivers.unsupported:
             log.warning("faults.unsupported", fault=spec)
