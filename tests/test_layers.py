@@ -84,8 +84,8 @@ def test_lint_refuses_an_upward_import(
 
 def test_lint_refuses_the_whole_config_below_the_top(tmp_path: Path) -> None:
     """A package below the top importing Irb6Config (composition.schema, which composes every
-    section) at run time is an upward import the layers contract refuses; under TYPE_CHECKING it
-    is not, since that import never runs."""
+    section) is an upward import the layers contract refuses, at run time and under
+    TYPE_CHECKING alike: a package below names the sections it reads in its own protocol."""
     root = _copy(tmp_path)
     path = root / "src" / "irb6_hil" / "runtime" / "offline.py"
     original = path.read_text()
@@ -95,7 +95,8 @@ def test_lint_refuses_the_whole_config_below_the_top(tmp_path: Path) -> None:
     )
     path.write_text(original + "\n\n" + typing_only)
     typed = _lint(root)
-    assert typed.returncode == 0, typed.stdout[-3000:]
+    assert typed.returncode == 1, typed.stdout[-3000:]
+    assert "irb6_hil.runtime.offline -> irb6_hil.composition.schema" in typed.stdout
     path.write_text(original + "\n\nimport irb6_hil.composition.schema\n")
     refused = _lint(root)
     assert refused.returncode == 1, refused.stdout[-3000:]
