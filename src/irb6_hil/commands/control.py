@@ -49,7 +49,8 @@ def resolve_socket(args: argparse.Namespace) -> str:
     if args.config is not None:
         from irb6_hil.composition import load_config
 
-        return load_config(args.config).runtime.socket_path
+        # only the socket's path: the closed-loop stability is the daemon's to check, at start
+        return load_config(args.config, check_stability=False).runtime.socket_path
     return os.environ.get(SOCKET_ENV) or RuntimeConfig().socket_path
 
 

@@ -12,14 +12,16 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from irb6_hil.composition.schema import Irb6Config
-from irb6_hil.composition.stability import ConfigStability, analyse_config, require_stable
 from irb6_hil.config.loader import load_model, validate
 from irb6_hil.errors import ConfigError, StabilityError
+
+if TYPE_CHECKING:
+    from irb6_hil.composition.stability import ConfigStability
 
 
 class RecordedRun(Protocol):
@@ -40,6 +42,8 @@ def load_config(
     """
     config = load_model(Irb6Config, Path(path), overrides)
     if check_stability:
+        from irb6_hil.composition.stability import require_stable
+
         require_stable(stability_report(config, str(path)), str(path))
     return config
 
@@ -50,6 +54,10 @@ def stability_report(
     """The closed-loop stability analysis of ``config``; a numerical failure (gains or
     stiffnesses so large that the loop matrices overflow) is a StabilityError naming ``source``.
     """
+    # Imported here: the analysis brings numba and its kernels (seconds on a loaded machine),
+    # which a command that only reads the configuration (status, sim-peer) never needs.
+    from irb6_hil.composition.stability import analyse_config
+
     try:
         with np.errstate(all="ignore"):  # an overflow is reported once, below, not as warnings
             return analyse_config(config, bound_margin=bound_margin)
@@ -69,7 +77,6 @@ def logged_config(run: RecordedRun, source: str) -> Irb6Config:
 
 
 __all__ = [
-    "ConfigStability",
     "Irb6Config",
     "load_config",
     "logged_config",

@@ -219,9 +219,12 @@ class PlaneLink:
 
     def close(self) -> None:
         """Tell the plane the loop has ended (it finishes, then exits). After the last cycle."""
-        if self._sock is not None and self.lost is None:
+        # the newest plane: one adopted but not yet taken over (the loop ended before its first
+        # cycle, a cycle that failed to open) must be told too, or it would wait for the loop
+        sock = self._next if self._next is not None else self._sock
+        if sock is not None:
             with contextlib.suppress(OSError):
-                self._sock.send(QUIT, socket.MSG_DONTWAIT)
+                sock.send(QUIT, socket.MSG_DONTWAIT)
 
     def dispose(self) -> None:
         """Close this end, once the plane has exited (closing it while messages wait unread
