@@ -34,6 +34,7 @@ def run_command(tmp_path: Path, sock: Path, *extra: str, main: str | None = None
         "--set", f"runtime.socket_path={sock}",
         "--set", "runtime.realtime.mlockall=false",
         "--set", f"record.directory={tmp_path / 'logs'}",
+        "--set", "record.live.enabled=false",  # tests/record/test_live_daemon.py has the view
         # a stall of this shared host must not trip deadline_miss mid-test
         "--set", "safety.deadline_miss_trip_count=120",
         "--set", "safety.deadline_skipped_trip_slots=1200",

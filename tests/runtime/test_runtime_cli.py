@@ -58,6 +58,8 @@ def _spawn(tmp_path: Path, task_cycles: int, *extra: str) -> tuple[subprocess.Po
         "runtime.realtime.mlockall=false",
         "--set",  # the instance lock of a simulated daemon is in its record directory
         f"record.directory={tmp_path / 'logs'}",
+        "--set",  # the live view has its own tests (tests/record/test_live_daemon.py)
+        "record.live.enabled=false",
         "--log-format",
         "json",
         *extra,

@@ -37,6 +37,7 @@ def test_recover_over_the_control_socket_after_a_surface_step(tmp_path: Path) ->
         sys.executable, "-m", "irb6_hil.cli", "run", "--config", str(SIM_CONFIG),
         "--set", f"runtime.socket_path={sock}", "--set", "runtime.realtime.mlockall=false",
         "--set", f"record.directory={tmp_path / 'logs'}", "--fault", "4.5:surface_step=0.005",
+        "--set", "record.live.enabled=false",
         "--log-format", "json",
         # A stall of this shared host must not trip deadline_miss in the middle of the sequence
         # (seen once under load); the deadline trips have their own tests in the fault matrix.
