@@ -10,7 +10,8 @@ import pytest
 from irb6_hil.analysis.loader import load_log
 from irb6_hil.config.loader import validate
 from irb6_hil.errors import ConfigError
-from irb6_hil.record import RecordConfig, Recorder, run_directory
+from irb6_hil.record import RecordConfig
+from irb6_hil.record.recorder import Recorder, run_directory
 
 
 def test_defaults_and_strictness() -> None:

@@ -18,7 +18,8 @@ from structlog.testing import capture_logs
 from tests.synthetic import write_run
 
 from irb6_hil.analysis.loader import load_log
-from irb6_hil.record import RecordConfig, Recorder
+from irb6_hil.record import RecordConfig
+from irb6_hil.record.recorder import Recorder
 
 FAST_HZ = 1200.0  # paced fast so that a run with a retry lasts seconds, not minutes
 

@@ -11,8 +11,9 @@ from mcap.reader import NonSeekingReader, make_reader
 from tests.synthetic import WrittenRun, write_run
 
 from irb6_hil.errors import ConfigError
-from irb6_hil.record import CYCLE_TOPICS, RecordConfig, Recorder
+from irb6_hil.record import CYCLE_TOPICS, RecordConfig
 from irb6_hil.record.cycle_record import CycleRecord, RecordLayout
+from irb6_hil.record.recorder import Recorder
 from irb6_hil.record.signals import EVENTS, META_CONFIG, META_RUN
 
 CYCLES_60S = 7200

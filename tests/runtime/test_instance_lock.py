@@ -17,7 +17,8 @@ import pytest
 
 from irb6_hil.config.loader import validate
 from irb6_hil.drivers.config import DriversConfig
-from irb6_hil.record import RecordConfig, Recorder, RecorderError, claim_run_directory
+from irb6_hil.record import RecordConfig
+from irb6_hil.record.recorder import Recorder, RecorderError, claim_run_directory
 from irb6_hil.runtime.instance_lock import (
     RECORD_LOCK_NAME,
     InstanceLock,

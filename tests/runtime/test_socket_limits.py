@@ -315,6 +315,20 @@ def _checked(validator: TaskValidator, text: TaskText) -> ValidationJob:
     return job
 
 
+def test_the_task_checker_process_starts_with_the_first_task_text() -> None:
+    """No checker process while no task text has come: a daemon that runs its configured task
+    never starts one; the first text starts it and is checked."""
+    validator = TaskValidator(lambda: None)
+    validator.start()
+    try:
+        assert validator.alive and validator.workers_started == 0 and validator._worker is None
+        job = _checked(validator, TaskText("ok.yaml", "force_setpoint_n: -12.0\n"))
+        assert job.task is not None and job.task.force_setpoint_n == -12.0
+        assert validator.workers_started == 1
+    finally:
+        validator.stop()
+
+
 def test_the_task_checker_process_is_restarted_after_it_dies() -> None:
     """The checker parses in its own process; when it dies mid-way the job is refused with a
     clear error and the next job gets a fresh checker."""

@@ -1,4 +1,8 @@
-"""MCAP flight recorder: per-cycle records, fixed-width JSON channels, a writer thread, rotation.
+"""MCAP flight recorder: per-cycle records, fixed-width JSON channels, a writer half, rotation.
+
+This package's namespace holds the light parts (the record, its layout, the channels, the
+config), which the configuration imports; the recorder itself, with the MCAP writer and the
+shared-memory ring, is ``irb6_hil.record.recorder``.
 
 Use in the daemon (construction and ``open`` at start-up; the rest from the loop thread)::
 
@@ -25,7 +29,6 @@ Use in the daemon (construction and ``open`` at start-up; the rest from the loop
 from irb6_hil.record.codec import quantize
 from irb6_hil.record.config import RecordConfig
 from irb6_hil.record.cycle_record import CycleRecord, RecordLayout
-from irb6_hil.record.recorder import Recorder, RecorderError, claim_run_directory, run_directory
 from irb6_hil.record.signals import CHANNELS, CYCLE_TOPICS
 
 __all__ = [
@@ -34,9 +37,5 @@ __all__ = [
     "CycleRecord",
     "RecordConfig",
     "RecordLayout",
-    "Recorder",
-    "RecorderError",
-    "claim_run_directory",
     "quantize",
-    "run_directory",
 ]

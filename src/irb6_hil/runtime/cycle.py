@@ -42,8 +42,7 @@ from irb6_hil.drivers.base import DriveState, ForceSample, MotorState
 from irb6_hil.drivers.registry import Drivers, open_drivers
 from irb6_hil.errors import DriverError, Irb6Error, SafetyTrip
 from irb6_hil.jit import JIT_AVAILABLE, UNAVAILABLE_REASON
-from irb6_hil.record import Recorder
-from irb6_hil.record.recorder import WriterHost
+from irb6_hil.record.recorder import Recorder, WriterHost
 from irb6_hil.robot.position_loop import PositionLoop
 from irb6_hil.runtime.cycle_api import SlotInfo
 from irb6_hil.runtime.cycle_commands import CommandTargets, OperatorCommands

@@ -20,7 +20,7 @@ from pydantic import BaseModel
 from irb6_hil.control.controller import AdaptiveImpedanceController
 from irb6_hil.drivers.registry import Drivers
 from irb6_hil.errors import DriverError, Irb6Error
-from irb6_hil.record import Recorder
+from irb6_hil.record.recorder import Recorder
 from irb6_hil.runtime.cycle_data import LoopError, Pose
 from irb6_hil.runtime.cycle_task import TaskSession
 from irb6_hil.safety import SafetyContext, Supervisor, SupervisorState, reasons

@@ -18,8 +18,8 @@ import numpy as np
 
 from irb6_hil import __version__
 from irb6_hil.drivers.base import ForceSensor
-from irb6_hil.record import Recorder, RecordLayout
-from irb6_hil.record.recorder import WriterHost
+from irb6_hil.record import RecordLayout
+from irb6_hil.record.recorder import Recorder, WriterHost
 from irb6_hil.record.replay_inputs import InputResiduals
 from irb6_hil.runtime.cycle_data import CycleResults
 from irb6_hil.runtime.settings import CycleSettings

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from irb6_hil.drivers.registry import Drivers
-from irb6_hil.record import Recorder
+from irb6_hil.record.recorder import Recorder
 from irb6_hil.runtime.cycle_data import Pose
 from irb6_hil.runtime.cycle_task import TaskSession
 from irb6_hil.safety import SafetyContext, Supervisor, SupervisorState

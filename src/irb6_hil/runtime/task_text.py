@@ -120,8 +120,9 @@ class ValidationJob:
 class TaskValidator:
     """One thread that hands task texts, one at a time, to the task checker process
     (:mod:`irb6_hil.runtime.task_worker`) and waits for its answer in ``select``, without the
-    interpreter lock; ``wake`` is called after each. A checker that dies or takes longer than
-    ``timeout_s`` is killed, the job refused, and a new checker started for the next one."""
+    interpreter lock; ``wake`` is called after each. The checker starts with the first job (its
+    start-up counts in ``timeout_s``). A checker that dies or takes longer than ``timeout_s`` is
+    killed, the job refused, and a new checker started for the next one."""
 
     def __init__(self, wake: Callable[[], None], timeout_s: float = TASK_CHECK_TIMEOUT_S) -> None:
         self._wake = wake
@@ -133,7 +134,8 @@ class TaskValidator:
         self.workers_started = 0
 
     def start(self) -> None:
-        """Start the thread (the checker process starts with it, off the caller's thread)."""
+        """Start the thread. The checker process starts with the first task text: most runs
+        start the configured task and never need it, and its imports cost a second of CPU."""
         self._thread = threading.Thread(target=self._run, name="irb6-task-check", daemon=True)
         self._thread.start()
 
@@ -165,10 +167,6 @@ class TaskValidator:
     def _run(self) -> None:
         set_thread_name("irb6-task-check")
         try:
-            try:
-                self._spawn()  # now, so that the first start does not wait for its imports
-            except OSError as err:  # tried again for the first job, which is refused if it fails
-                _log.error("task_text.checker_not_started", error=str(err))
             while (job := self._jobs.get()) is not None:
                 self._check(job)
         finally:

@@ -1,6 +1,6 @@
 """Write a simulated run (``irb6-hil sim --record DIR``) as an MCAP log like the daemon's.
 
-The trace goes through the real :class:`~irb6_hil.record.Recorder` with log times from the
+The trace goes through the real :class:`~irb6_hil.record.recorder.Recorder` with log times from the
 simulated clock, so ``irb6-hil analyze`` reads it like any daemon log and reports the same metrics
 ``sim`` printed (both compute them from the force as the log stores it).
 
@@ -20,7 +20,8 @@ import numpy.typing as npt
 
 from irb6_hil import __version__
 from irb6_hil.drivers.records import SensorStatus
-from irb6_hil.record import Recorder, RecordLayout
+from irb6_hil.record import RecordLayout
+from irb6_hil.record.recorder import Recorder
 from irb6_hil.record.signals import META_SOURCE, SIM_TRACE_SOURCE
 from irb6_hil.robot.config import RobotConfig
 from irb6_hil.robot.kinematics import Kinematics
