@@ -35,7 +35,7 @@ def command_line(argv: list[str]) -> str:
 def _sections(text: str) -> dict[int, str]:
     body = text.split(NOTES, 1)[0].split(MACHINE, 1)[0]
     starts = [(int(m.group(1)), m.start()) for m in PART.finditer(body)]
-    ends = [start for _, start in starts[1:]] + [len(body)]
+    ends = [start for _, start in starts[1:]] + ([len(body)] if starts else [])
     return {n: body[s:e].strip() for (n, s), e in zip(starts, ends, strict=True)}
 
 

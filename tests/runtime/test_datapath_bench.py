@@ -108,3 +108,14 @@ def test_a_part_rewritten_keeps_the_other_parts_and_the_notes(tmp_path: Path) ->
     assert "uno" in text and "one" not in text
     assert "three" in text and text.index("Part 1") < text.index("Part 3")
     assert text.rstrip().endswith("kept")
+
+
+def test_a_part_is_written_into_a_file_that_holds_only_notes(tmp_path: Path) -> None:
+    """A results file with no part yet (its earlier parts moved into the notes) takes a new part
+    and keeps the notes, headings in them included."""
+    path = tmp_path / "results.md"
+    path.write_text("# title\n\n## Notes\n\n#### Before, part 1: old\n\nkept\n")
+    datapath_results.write_part(1, "## Part 1: new\n\nfresh", path)
+    text = path.read_text()
+    assert "fresh" in text and text.rstrip().endswith("kept")
+    assert text.index("## Part 1: new") < text.index("## Notes")
