@@ -31,6 +31,17 @@ class PendingCommand:
     done: bool = False
     reply: dict[str, Any] | None = None
 
+    def answer(self, reply: dict[str, Any]) -> bool:
+        """Give the waiter ``reply`` without applying the command (shutdown, a reply from
+        elsewhere); False, and nothing set, if the waiter has given up."""
+        with self.lock:
+            if self.cancelled:
+                return False
+            self.taken = True
+            self.reply = reply
+            self.done = True
+            return True
+
     def cancel(self) -> bool:
         """Withdraw the command; False if the loop has already taken it (the reply will come)."""
         with self.lock:
@@ -106,13 +117,7 @@ class CommandQueue:
         """Answer every queued command with an error (at shutdown, once the loop has ended)."""
         self.release()
         while self._items:
-            pending = self._items.popleft()
-            with pending.lock:
-                if pending.cancelled:
-                    continue
-                pending.taken = True
-            pending.reply = {"ok": False, "error": error}
-            pending.done = True
+            self._items.popleft().answer({"ok": False, "error": error})
         self._wake()
 
     def close(self) -> None:

@@ -73,14 +73,8 @@ class ForwardingQueue(CommandQueue):
         command_id, reply = message.get("id"), message.get("reply")
         with self._lock:
             pending = self._waiting.pop(command_id, None) if isinstance(command_id, int) else None
-        if pending is None or not isinstance(reply, dict):
+        if pending is None or not isinstance(reply, dict) or not pending.answer(reply):
             return
-        with pending.lock:
-            if pending.cancelled:
-                return
-            pending.taken = True
-            pending.reply = reply
-            pending.done = True
         self.applied += 1
         self.wake()
 
@@ -89,10 +83,5 @@ class ForwardingQueue(CommandQueue):
         with self._lock:
             waiting, self._waiting = list(self._waiting.values()), {}
         for pending in waiting:
-            with pending.lock:
-                if pending.cancelled:
-                    continue
-                pending.taken = True
-                pending.reply = {"ok": False, "error": error}
-                pending.done = True
+            pending.answer({"ok": False, "error": error})
         self.wake()
