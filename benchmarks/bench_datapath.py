@@ -27,6 +27,7 @@ others' sections).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import sys
@@ -196,6 +197,9 @@ def _parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--no-cyclictest", action="store_true")
     parser.add_argument("--out", type=Path, default=RESULTS, help="the results file")
+    parser.add_argument(
+        "--keep", type=Path, help="work in this directory and keep it (logs for analysis)"
+    )
     return parser
 
 
@@ -210,8 +214,12 @@ def main(argv: list[str] | None = None) -> int:
     priority = PRIORITY if fifo_permitted() else 0
     if priority == 0:
         print("SCHED_FIFO is refused here: cyclictest runs at SCHED_OTHER, the daemon warns")
-    with tempfile.TemporaryDirectory(prefix="irb6-bench-datapath-") as tmp:
-        work = Path(tmp)
+    with contextlib.ExitStack() as stack:
+        if args.keep is not None:
+            args.keep.mkdir(parents=True, exist_ok=True)
+            work = args.keep.resolve()
+        else:
+            work = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="irb6-bench-")))
         if 1 in parts:
             run = run_wakeup(work / "p1", args.seconds, cyclictest=cyclictest, priority=priority)
             _write(1, wakeup_text(run, args.seconds, command), args.out)

@@ -19,6 +19,10 @@ a fault, so every trip is a false one.
 Host stalls are counted apart: cyclictest at the loop's period and priority runs in back-to-back
 spans of ``SPAN_S``, and each span's steal time is read from /proc/stat; a trip in a span (or
 the span before it) where cyclictest woke a period late or steal reached 0.1 s is explained.
+cyclictest's one thread sees one vCPU at a time and a span's steal sums ten seconds, so per-vCPU
+steal is also sampled every 20 ms: a trip is explained too when one vCPU lost at least a loop
+period to the hypervisor in the ``BURST_WINDOW_S`` before it (a TPDO trip needs three SYNCs
+unanswered, a sensor trip two, so a stall that causes one precedes it by a few periods).
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ from benchmarks.datapath_run import (
     Cyclictest,
     CyclictestSpan,
     DataPathDaemon,
+    StealSampler,
     fifo_permitted,
     load_text,
     percentiles_us,
@@ -59,6 +64,8 @@ POLL_S = 0.5  # how often the benchmark looks at the daemon's state (one status 
 ENABLING = "deadline, within 1 s of a start, reset or recover"
 ENABLE_S = 1.0  # enable() runs on the loop thread, about a period per SYNC (issue 17)
 KINDS = ("tpdo", "sensor", "deadline", ENABLING, "rpdo deadline (drive EMCY 0x8250)")
+BURST_WINDOW_S = 0.5  # a vCPU's steal this long before a trip explains it
+BURST_NS = round(1e9 / 120)  # ... when it reaches one loop period
 PEER_PRIORITY = 70  # below the loop's 80: the drives are other hardware, not the burners' prey
 
 
@@ -102,6 +109,7 @@ class CanRun:
     load: str
     peer: str = ""  # how the peer was scheduled
     skipped: str = ""
+    steal: StealSampler | None = None
 
 
 def _outcome(cmd: str, reply: dict[str, Any]) -> str:
@@ -162,7 +170,7 @@ def run(work: Path, seconds: float, cyclictest: bool, peer_priority: int) -> Can
         daemon = DataPathDaemon(work, robot_timing(channel), config=CAN_CONFIG)
         try:
             daemon.wait_ready()
-            with Burners(2, seconds + 120):
+            with Burners(2, seconds + 120), StealSampler() as steal:
                 spans, actions = _drive(daemon, seconds, work, cyclictest)
             status = daemon.status()
             ids, load = daemon.process_ids(status), load_text()
@@ -170,7 +178,7 @@ def run(work: Path, seconds: float, cyclictest: bool, peer_priority: int) -> Can
             code = daemon.stop()
     finally:
         peer.stop()
-    return CanRun(seconds, spans, daemon.log(), status, ids, actions, code, load, how)
+    return CanRun(seconds, spans, daemon.log(), status, ids, actions, code, load, how, steal=steal)
 
 
 def enabling_times(log: RunLog) -> list[int]:
@@ -196,12 +204,46 @@ def kind(trip: LogEvent, enabling: list[int]) -> str:
     return ENABLING if near else "deadline"
 
 
-def explained(trip: LogEvent, spans: list[CyclictestSpan]) -> bool:
-    """A host stall in the trip's span or the one before it."""
+def burst_ns(trip: LogEvent, steal: StealSampler | None) -> int:
+    """The most steal one vCPU had in the ``BURST_WINDOW_S`` before the trip."""
+    if steal is None:
+        return 0
+    return steal.worst_ns(trip.log_time_ns - round(BURST_WINDOW_S * 1e9), trip.log_time_ns)
+
+
+def explanation(trip: LogEvent, spans: list[CyclictestSpan], steal: StealSampler | None) -> str:
+    """Which host stall explains the trip: ``span`` (cyclictest late or 0.1 s of steal in its
+    span or the one before), ``vcpu`` (a period of one vCPU's steal just before it), or ""."""
     for index, span in enumerate(spans):
-        if span.start_ns <= trip.log_time_ns < span.end_ns:
-            return span.host_stall or (index > 0 and spans[index - 1].host_stall)
-    return False  # between spans (a few ms each): no host stall was measured there
+        inside = span.start_ns <= trip.log_time_ns < span.end_ns
+        if inside and (span.host_stall or (index > 0 and spans[index - 1].host_stall)):
+            return "span"
+    # between spans (a few ms each) cyclictest measured nothing; the sampler did
+    return "vcpu" if burst_ns(trip, steal) >= BURST_NS else ""
+
+
+def explained(trip: LogEvent, spans: list[CyclictestSpan], steal: StealSampler | None) -> bool:
+    """A host stall explains the trip (:func:`explanation`)."""
+    return bool(explanation(trip, spans, steal))
+
+
+def _trip_lines(run: CanRun) -> list[str]:
+    """One line per trip: when, what, its explanation and the loop's timing just before it."""
+    assert run.log is not None
+    timing = run.log.channels[TIMING]
+    stamps = timing["log_time_ns"]
+    lines = []
+    for trip in run.log.trips():
+        why = explanation(trip, run.spans, run.steal) or "unexplained"
+        before = (stamps <= trip.log_time_ns) & (stamps > trip.log_time_ns - 5 * BURST_NS)
+        wake = timing["wake_latency"][before]
+        worst = f"{wake.max() / 1e3:.0f}" if wake.size else "-"
+        lines.append(
+            f"  - {trip.t:.1f} s, {why}: {trip.message[:90]} (one vCPU's steal in the "
+            f"{BURST_WINDOW_S} s before: {burst_ns(trip, run.steal) / 1e6:.0f} ms; the 5 cycles "
+            f"before: {int(timing['skipped'][before].sum())} slots skipped, wake-up max {worst} us)"
+        )
+    return lines
 
 
 def _messages(trips: list[LogEvent]) -> str:
@@ -218,7 +260,7 @@ def _trip_rows(run: CanRun) -> list[list[str]]:
     for trip in run.log.trips():
         name = kind(trip, enabling)
         counts[name] += 1
-        unexplained[name] += int(not explained(trip, run.spans))
+        unexplained[name] += int(not explained(trip, run.spans, run.steal))
     names = [*KINDS, *sorted(set(counts) - set(KINDS))]
     return [[name, str(counts[name]), str(unexplained[name]), "0"] for name in names]
 
@@ -254,7 +296,14 @@ def section(run: CanRun, command: str) -> str:
         f"- Host stalls: {len(stalls)} of {len(run.spans)} cyclictest spans of {SPAN_S} s had one; "
         f"cyclictest wake-ups a period late: {sum(late)} in all; steal "
         f"{sum(s.steal_s for s in run.spans):.2f} s in all. Load average {run.load} at the end.",
-        f"- Trip messages: {_messages(trips)}.",
+        f"- Trip messages: {_messages(trips)}."
+        + (
+            f" Each trip (explained by: span, a host stall in its cyclictest span or the one "
+            f"before; vcpu, a loop period of one vCPU's steal in the {BURST_WINDOW_S} s before it):"
+            if trips
+            else ""
+        ),
+        *_trip_lines(run),
         f"- Daemon: {robot_timing('<channel>')}; the peer `irb6-hil sim-peer --strict` in its "
         f"own process, {run.peer}.",
         f"- Processes: {processes_text(run.ids)}.",

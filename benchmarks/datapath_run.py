@@ -7,11 +7,13 @@ loop runs in the process that serves the socket or in a process of its own.
 
 from __future__ import annotations
 
+import bisect
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
@@ -203,6 +205,52 @@ def fifo_permitted() -> bool:
     code = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
     probe = subprocess.run([sys.executable, "-c", code], capture_output=True, check=False)
     return probe.returncode == 0
+
+
+def steal_per_cpu_ns() -> list[int]:
+    """Hypervisor steal time so far, per vCPU (/proc/stat's cpuN lines), nanoseconds."""
+    tick_ns = 1_000_000_000 // os.sysconf("SC_CLK_TCK")
+    lines = Path("/proc/stat").read_text().splitlines()
+    return [
+        int(line.split()[8]) * tick_ns for line in lines if line[:3] == "cpu" and line[3:4] != " "
+    ]
+
+
+class StealSampler:
+    """Per-vCPU steal sampled every ``interval_s`` on a thread of the benchmark, to say when a host
+    stall happened, not only in which span: a trip is explained by one vCPU losing a period to
+    the hypervisor just before it (the kernel counts steal in ticks of 10 ms; a late sample only
+    widens the interval its increment is given to)."""
+
+    def __init__(self, interval_s: float = 0.02) -> None:
+        self._interval_s = interval_s
+        self.samples: list[tuple[int, list[int]]] = []  # (wall-clock ns, per-vCPU steal ns)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="steal-sampler", daemon=True)
+
+    def __enter__(self) -> StealSampler:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self.samples.append((time.time_ns(), steal_per_cpu_ns()))
+            self._stop.wait(self._interval_s)
+
+    def worst_ns(self, start_ns: int, end_ns: int) -> int:
+        """The most steal one vCPU had between the last sample before ``start_ns`` and the first
+        after ``end_ns``; 0 where no samples cover the interval."""
+        times = [t for t, _ in self.samples]
+        first = max(bisect.bisect_right(times, start_ns) - 1, 0)
+        last = min(bisect.bisect_left(times, end_ns), len(times) - 1)
+        if last <= first:
+            return 0
+        before, after = self.samples[first][1], self.samples[last][1]
+        return max((b - a for a, b in zip(before, after, strict=True)), default=0)
 
 
 def steal_s() -> float:

@@ -72,7 +72,8 @@ def _assert_every_cycle_once(run: Path) -> np.ndarray:
 def test_socket_and_writer_run_in_another_process_than_the_loop(tmp_path: Path) -> None:
     """The control socket is served by a different PID from the loop's (the kernel's peer
     credentials say so), the status names both, the log writer and socket threads live in that
-    process and not in the loop's."""
+    process and not in the loop's; the loop process's waiting main thread runs SCHED_FIFO below
+    the loop, the plane's does not."""
     sock = tmp_path / "ctl.sock"
     proc = spawn(run_command(tmp_path, sock), tmp_path)
     try:
@@ -87,6 +88,17 @@ def test_socket_and_writer_run_in_another_process_than_the_loop(tmp_path: Path) 
         assert {"irb6-socket", "irb6-recorder"} <= plane_threads
         assert not {"irb6-socket", "irb6-recorder"} & loop_threads
         assert "irb6-loop" in loop_threads
+        # the loop process's main thread (tid = pid) waits for the loop at SCHED_FIFO two below
+        # it; the plane it spawned does not inherit that (SCHED_RESET_ON_FORK)
+        realtime = status["runtime"]["realtime"]
+        main_policy = os.sched_getscheduler(proc.pid) & ~os.SCHED_RESET_ON_FORK
+        if realtime["sched_fifo"] and realtime["waiting_thread_raised"]:
+            assert main_policy == os.SCHED_FIFO
+            assert os.sched_getparam(proc.pid).sched_priority == realtime["priority"] - 2
+        else:
+            assert main_policy == os.SCHED_OTHER
+        assert os.sched_getscheduler(plane_pid) == os.SCHED_OTHER
+        assert "heap_trims" in status["control_plane"]  # the writer's process trims its heap
     finally:
         proc.send_signal(signal.SIGTERM)
         code, _, stderr = finish(proc)

@@ -43,7 +43,8 @@ class RealtimeConfig(Section):
         ge=0.0,
         le=3600.0,
         description="return the C heap's free pages to the OS this often (glibc malloc_trim, "
-        "on the daemon's main thread; without it the recorder's malloc arena creeps up); 0 = never",
+        "in the process that writes the log: the control plane's, or with control_plane 'thread' "
+        "the daemon's main thread; without it the writer's malloc arena creeps up); 0 = never",
     )
     gil_switch_interval_s: float = Field(
         default=0.0005,

@@ -44,6 +44,7 @@ from irb6_hil.runtime.realtime import (
     SlackCollector,
     apply_realtime,
     raise_receive_threads,
+    raise_waiting_thread,
     set_thread_name,
     undo_process_wide,
 )
@@ -115,6 +116,7 @@ class Daemon:
         self._loop_notifier: LoopNotifier | None = None
         self._result = DaemonResult()
         self._started_ns = 0
+        self._waiting_thread = 0  # native id of the thread in run(), raised below the loop
         self._trimmer = HeapTrimmer(config.realtime.heap_trim_interval_s)
         self._overrun_log = ThrottledEvent(
             _log, "loop.overrun", config.overrun.log_interval_s, clock=self._clock.now_ns
@@ -173,6 +175,7 @@ class Daemon:
         try:
             if self._options.control_socket:
                 self._start_control_plane()  # here, not on the loop thread: no SCHED_FIFO
+            self._waiting_thread = threading.get_native_id()
             loop = threading.Thread(target=self._loop_main, name="irb6-loop")
             loop.start()
             while loop.is_alive():
@@ -182,7 +185,8 @@ class Daemon:
                 loop.join(0.1 if self._plane is not None else 1.0)
                 if self._plane is not None:
                     self._plane.watch()
-                self._trimmer.maybe_trim()  # this idle thread may wait on malloc's locks
+                else:  # the log writer runs here: its arena creeps up unless trimmed
+                    self._trimmer.maybe_trim()  # this idle thread may wait on malloc's locks
         finally:
             if self._server is not None:
                 self._server.stop()
@@ -243,6 +247,8 @@ class Daemon:
                 receive_threads = getattr(cycle, "receive_threads", None)
                 if receive_threads is not None:
                     raise_receive_threads(receive_threads(), self._realtime)
+                if self._waiting_thread:
+                    raise_waiting_thread(self._waiting_thread, self._realtime)
             self._loop()
         except Exception as err:
             # outside a cycle (set-up, the scheduler): nothing steps any more, close at once

@@ -6,11 +6,12 @@ this process does (parsing requests, encoding status, a slow disk under the MCAP
 viewer on the live feed) can hold the loop's interpreter lock: the loop's process runs the data
 path and little else.
 
-Threads: the main thread reads the link (status snapshots, replies, writer jobs) and sends the
-heartbeat; the control socket server has its own; a writer job runs on another. It watches the
-loop both ways: the link's end-of-file means the loop's process is gone (then it writes out
-everything the loop had queued in the ring, finishes the file, says so and exits 1), and a loop
-that publishes no status for :data:`STALL_S` is reported as stalled in every status reply.
+Threads: the main thread reads the link (status snapshots, replies, writer jobs), sends the
+heartbeat and trims the C heap (``runtime.realtime.heap_trim_interval_s``); the control socket
+server has its own; a writer job runs on another. It watches the loop both ways: the link's
+end-of-file means the loop's process is gone (then it writes out everything the loop had queued in
+the ring, finishes the file, says so and exits 1), and a loop that publishes no status for
+:data:`STALL_S` is reported as stalled in every status reply.
 
 Signals: the loop's process leads every stop. SIGTERM, SIGINT and SIGHUP reach this process too
 (systemd signals the whole unit; a terminal, its process group), and are ignored here: the loop
@@ -52,7 +53,7 @@ from irb6_hil.runtime.plane_link import (
     PlaneInit,
     WriterMessage,
 )
-from irb6_hil.runtime.realtime import set_thread_name
+from irb6_hil.runtime.realtime import HeapTrimmer, set_thread_name
 
 _log = structlog.get_logger("irb6_hil.runtime.plane")
 STALL_S = 1.0  # no status from the loop for this long: reported as stalled
@@ -75,6 +76,9 @@ class ControlPlane:
         self._writers_stop = threading.Event()
         self._loop_gone = False
         cfg = init.runtime
+        # the log writer's malloc arena creeps up unless trimmed; trimming here, where the writer
+        # runs, keeps malloc_trim's arena locks out of the loop's process
+        self._trimmer = HeapTrimmer(cfg.realtime.heap_trim_interval_s)
         self.queue = ForwardingQueue(self._send, cfg.control_socket.max_queued_commands,
                                      cfg.control_socket.reply_timeout_s)  # fmt: skip
         self.server = ControlSocketServer(cfg, self.status, self.queue)
@@ -98,6 +102,7 @@ class ControlPlane:
             "loop_stalled": self._status_seen and age_s > STALL_S,
             "requests": self.server.requests,
             "commands_answered": self.queue.applied,
+            "heap_trims": self._trimmer.trims,
         }
         return reply
 
@@ -125,6 +130,7 @@ class ControlPlane:
                 next_beat = now + HEARTBEAT_S
                 self._send(BEAT)
             self._watch_loop(now)
+            self._trimmer.maybe_trim()
             try:
                 data, fds, _, _ = socket.recv_fds(self._sock, MAX_MESSAGE_BYTES, 1)
             except TimeoutError:

@@ -43,6 +43,8 @@ class RealtimeReport:
     warnings: list[str] = field(default_factory=list)
     previous_switch_interval_s: float = 0.0  # to restore when the loop ends
     receive_threads: int = 0  # driver receive threads raised to SCHED_FIFO priority - 1
+    waiting_thread: int = 0  # native id of the thread raised by raise_waiting_thread, 0: none
+    waiting_thread_before: tuple[int, int] = (os.SCHED_OTHER, 0)  # its policy and priority
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON values (for status)."""
@@ -53,6 +55,7 @@ class RealtimeReport:
             "mlockall": self.mlockall,
             "gc_frozen": self.gc_frozen,
             "receive_threads": self.receive_threads,
+            "waiting_thread_raised": self.waiting_thread != 0,
             "warnings": list(self.warnings),
         }
 
@@ -99,6 +102,30 @@ def raise_receive_threads(threads: Sequence[threading.Thread], report: RealtimeR
                   error=err.strerror)  # fmt: skip
             continue
         report.receive_threads += 1
+
+
+def raise_waiting_thread(native_id: int, report: RealtimeReport) -> None:
+    """SCHED_FIFO two below the loop for the thread that waits for the loop in its process (the
+    daemon's main thread: signals, the control plane's supervision), with SCHED_RESET_ON_FORK so
+    that the threads it starts and the processes it spawns (the control plane) begin SCHED_OTHER.
+
+    Why: every Python thread of the loop's process takes the interpreter lock the loop needs, and
+    CPython's lock has no priority inheritance. A SCHED_OTHER holder that the kernel preempts (a
+    FIFO thread woke on its CPU, then any busy process took the CPU back) keeps the loop and the
+    receive threads waiting until the fair scheduler runs it again. Raised, its few microseconds
+    of work per wake-up finish at once; below the receive threads, it never delays a frame.
+    :func:`undo_process_wide` puts it back as it was (tests run daemons in their own main
+    thread)."""
+    if not report.sched_fifo:
+        return
+    try:
+        before = (os.sched_getscheduler(native_id), os.sched_getparam(native_id).sched_priority)
+        policy = os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
+        os.sched_setscheduler(native_id, policy, os.sched_param(max(report.priority - 2, 1)))
+    except OSError as err:
+        _warn(report, "realtime.waiting_thread_refused", error=err.strerror)
+        return
+    report.waiting_thread, report.waiting_thread_before = native_id, before
 
 
 def _set_affinity(config: RealtimeConfig, report: RealtimeReport) -> None:
@@ -264,8 +291,15 @@ def restore_gc() -> None:
 
 
 def undo_process_wide(report: RealtimeReport) -> None:
-    """At the end of a run: the GC and the GIL switch interval as they were (memory stays locked;
-    SCHED_FIFO and affinity ended with the loop thread)."""
+    """At the end of a run: the GC, the GIL switch interval and the waiting thread's scheduling as
+    they were (memory stays locked; SCHED_FIFO and affinity ended with the loop thread)."""
+    if report.waiting_thread:
+        policy, priority = report.waiting_thread_before
+        try:
+            os.sched_setscheduler(report.waiting_thread, policy, os.sched_param(priority))
+        except OSError as err:  # the thread has ended, or the policy may not be set back
+            _log.warning("realtime.waiting_thread_not_restored", error=err.strerror)
+        report.waiting_thread = 0
     if report.gc_frozen:
         restore_gc()
     if report.previous_switch_interval_s > 0:
