@@ -9,16 +9,16 @@ loop moves into a process of its own.
    live view on a free port with nobody watching), the paper task started over the control socket,
    then idle, for ``--seconds``; cyclictest at the same period (8333 us) and priority over the same
    span. Wake-up latency p50/p99/max of both, compute p50/p99/max of the daemon.
-2. **Control plane flooded beside two CPU burners** (datapath_flood): interleaved windows, quiet
-   and flooded, each starting the paper task; per window skipped slots, wake-up p99, deadline trips,
-   and host stalls counted apart.
+2. **Control plane flooded beside two CPU burners** (datapath_flood): interleaved windows, quiet,
+   two burners alone and flooded, each starting the paper task; per window skipped slots, wake-up
+   p99 (the daemon's and cyclictest's), deadline trips, and host stalls counted apart.
 3. **CAN on the cross-process test bus** (datapath_can): the strict bus peer in its own process on
    python-can's udp_multicast bus on loopback, two burners, paper tasks back to back for
    ``--can-seconds`` (default ``$BENCH_CAN_MINUTES`` minutes, else 10): false TPDO, sensor and
    deadline trips, host stalls apart.
 
     python -m benchmarks.bench_datapath [--parts 1,2,3] [--seconds 38] [--window-seconds 20]
-        [--windows 7] [--can-seconds 600] [--no-cyclictest]
+        [--windows 9] [--can-seconds 600] [--no-cyclictest]
 
 Results in benchmarks/results_datapath.md (one section per part; a part run alone keeps the
 others' sections).
@@ -185,7 +185,9 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--parts", default="1,2,3", help="which parts, e.g. 1,3")
     parser.add_argument("--seconds", type=int, default=38, help="part 1's span")
     parser.add_argument("--window-seconds", type=int, default=20, help="part 2's windows")
-    parser.add_argument("--windows", type=int, default=7, help="part 2: quiet, flooded, ...")
+    parser.add_argument(
+        "--windows", type=int, default=9, help="part 2: quiet, burners, flooded, quiet, ..."
+    )
     parser.add_argument(
         "--can-seconds", type=float, help="part 3's length (default $BENCH_CAN_MINUTES or 10 min)"
     )

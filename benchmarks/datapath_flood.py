@@ -1,12 +1,15 @@
 """bench_datapath part 2: the daemon's data path with its control plane flooded beside two CPU
-burners, in windows interleaved with quiet ones.
+burners, in windows interleaved with quiet ones and with windows of the two burners alone.
 
 One `irb6-hil run` on config/sim.yaml for all windows. Every window starts the paper task over
 the control socket (it runs about 8 s, then the daemon idles), then runs cyclictest over the
 window's span. A flooded window has, besides, another process (its own interpreter, as a real
 client) sending at once: 10,000 pipelined status requests on one connection, start requests whose
 task text is a 340-byte YAML alias bomb, and ten clients trickling a byte each (bench_socket's
-attack clients); and two processes spinning at SCHED_OTHER on both CPUs.
+attack clients); and two processes spinning at SCHED_OTHER on both CPUs. A burners window has
+the two spinning processes and no flood: beside it, a flooded window shows what the flood alone
+costs the loop, apart from what busy CPUs cost any thread that wakes on them (cyclictest's p99 in
+the same windows shows the host's share).
 
 Per window, from the MCAP log's timing channel: skipped slots, wake-up latency, compute, deadline
 trips logged (and what the default limit would raise had the first not latched). Host stalls
@@ -44,6 +47,8 @@ from benchmarks.datapath_run import (
 )
 
 P99_RATIO = 1.2  # issue 22: flooded wake-up p99 within this of the quiet windows' median p99
+QUIET, BURNERS, FLOODED = "quiet", "2 burners", "flooded + 2 burners"
+KINDS = (QUIET, BURNERS, FLOODED)  # the windows' order, repeated
 CONNECT_S = 0.5  # the flood's clients connect before the window opens
 BOMB_LINE = json.dumps({"cmd": "start", "task": {"name": "bomb.yaml", "yaml": ALIAS_BOMB}})
 
@@ -110,13 +115,17 @@ def flooder(path: str, ready: Any, stop: Any, result: Any) -> None:
 class FloodWindow:
     """One window: what ran beside the daemon and what both saw."""
 
-    flooded: bool
+    kind: str  # QUIET, BURNERS or FLOODED
     span: CyclictestSpan
     start_reply: dict[str, Any]
     reset_before: bool
     requests: dict[str, dict[str, int]] = field(default_factory=dict)
     timing: dict[str, Any] = field(default_factory=dict)
     trips: list[str] = field(default_factory=list)
+
+    @property
+    def flooded(self) -> bool:
+        return self.kind == FLOODED
 
     @property
     def unexplained_trips(self) -> int:
@@ -133,17 +142,20 @@ class FloodRun:
     load: str
 
 
-def _window(
-    daemon: DataPathDaemon, flooded: bool, seconds: int, work: Path, **kw: Any
-) -> FloodWindow:
+def _window(daemon: DataPathDaemon, kind: str, seconds: int, work: Path, **kw: Any) -> FloodWindow:
     """One window; the flood process and the burners exist only inside it."""
     reset = daemon.status()["state"] == "FAULT"
     if reset:
         daemon.request("reset")
     reply = daemon.request("start")
-    if not flooded:
+    if kind == QUIET:
         span = Cyclictest(seconds, work, **kw).finish()
-        return FloodWindow(False, span, reply, reset)
+        return FloodWindow(kind, span, reply, reset)
+    if kind == BURNERS:
+        with Burners(2, seconds + 90):
+            time.sleep(CONNECT_S)  # as a flooded window waits for its clients
+            span = Cyclictest(seconds, work, **kw).finish()
+        return FloodWindow(kind, span, reply, reset)
     ctx = multiprocessing.get_context("spawn")
     ready, stop, result = ctx.Event(), ctx.Event(), ctx.Queue()
     proc = ctx.Process(target=flooder, args=(daemon.socket_path, ready, stop, result))
@@ -156,16 +168,16 @@ def _window(
         stop.set()
         requests = result.get(timeout=60)
         proc.join(30)
-    return FloodWindow(True, span, reply, reset, requests)
+    return FloodWindow(kind, span, reply, reset, requests)
 
 
 def run(work: Path, seconds: int, count: int, cyclictest: bool, priority: int) -> FloodRun:
-    """``count`` windows of ``seconds``, quiet first, alternating."""
+    """``count`` windows of ``seconds``: quiet, burners, flooded, quiet, ..."""
     daemon = DataPathDaemon(work, {"record.live.port": str(free_port())})
     try:
         daemon.wait_ready()
         windows = [
-            _window(daemon, i % 2 == 1, seconds, work, enabled=cyclictest, priority=priority)
+            _window(daemon, KINDS[i % 3], seconds, work, enabled=cyclictest, priority=priority)
             for i in range(count)
         ]
         status = daemon.status()
@@ -190,8 +202,9 @@ def _requests(w: FloodWindow) -> str:
 def _row(w: FloodWindow) -> list[str]:
     timing = w.timing
     late = "-" if w.span.late is None else str(w.span.late)
+    meter = w.span.run
     return [
-        "flooded + 2 burners" if w.flooded else "quiet",
+        w.kind,
         str(timing["cycle"].size),
         str(int(timing["skipped"].sum())),
         triple(percentiles_us(timing["wake_latency"])),
@@ -199,15 +212,54 @@ def _row(w: FloodWindow) -> list[str]:
         triple(percentiles_us(timing["compute"])),
         f"{len(w.trips)} ({w.unexplained_trips}); limit {would_trip(timing)}",
         f"{w.span.steal_s:.2f}",
+        "-" if meter is None else f"{meter.p99_us:.0f}",
         late,
         _requests(w),
     ]
 
 
+def _median_p99(windows: list[FloodWindow], kind: str, cyclictest: bool = False) -> float:
+    """The median over the windows of one kind of their wake-up p99 (the daemon's or
+    cyclictest's), nan for none."""
+    values = [
+        (w.span.run.p99_us if w.span.run is not None else float("nan"))
+        if cyclictest
+        else percentiles_us(w.timing["wake_latency"])[1]
+        for w in windows
+        if w.kind == kind
+    ]
+    return statistics.median(values) if values else float("nan")
+
+
+def flood_share(windows: list[FloodWindow]) -> str:
+    """The flood's own cost, met or missed: the flooded windows' median wake-up p99 within
+    ``P99_RATIO`` of the burners windows' (the same busy CPUs without the flood)."""
+    flooded, burners = _median_p99(windows, FLOODED), _median_p99(windows, BURNERS)
+    ratio = flooded / burners
+    return f"{flooded:.0f} against {burners:.0f} us = {ratio:.2f}x: " + (
+        "met" if ratio <= P99_RATIO else "**missed**"
+    )
+
+
+def shares(windows: list[FloodWindow]) -> str:
+    """What the burners and the flood each cost at p99, the daemon's beside cyclictest's."""
+    daemon = {kind: _median_p99(windows, kind) for kind in KINDS}
+    meter = {kind: _median_p99(windows, kind, cyclictest=True) for kind in KINDS}
+
+    def ratios(p99: dict[str, float]) -> str:
+        burners, flood = p99[BURNERS] / p99[QUIET], p99[FLOODED] / p99[BURNERS]
+        return (
+            f"{p99[QUIET]:.0f} / {p99[BURNERS]:.0f} / {p99[FLOODED]:.0f} us: burners "
+            f"{burners:.2f}x quiet, flood + burners {flood:.2f}x burners"
+        )
+
+    return f"daemon {ratios(daemon)}; cyclictest {ratios(meter)}"
+
+
 def verdicts(windows: list[FloodWindow]) -> tuple[str, str]:
     """The two targets, met or missed, with the numbers behind them."""
     p99 = {id(w): percentiles_us(w.timing["wake_latency"])[1] for w in windows}
-    quiet = statistics.median(p99[id(w)] for w in windows if not w.flooded)
+    quiet = statistics.median(p99[id(w)] for w in windows if w.kind == QUIET)
     flooded = [p99[id(w)] for w in windows if w.flooded]
     worst = max(flooded, default=float("nan"))
     ratio_ok = bool(flooded) and worst <= P99_RATIO * quiet
@@ -215,9 +267,10 @@ def verdicts(windows: list[FloodWindow]) -> tuple[str, str]:
     trips = f"{unexplained} unexplained of {sum(len(w.trips) for w in windows)} logged: " + (
         "met" if unexplained == 0 else "**missed**"
     )
+    median = statistics.median(flooded) if flooded else float("nan")
     ratio = (
         f"worst flooded p99 {worst:.0f} us = {worst / quiet:.2f}x the quiet median {quiet:.0f} us "
-        f"(flooded: {', '.join(f'{v:.0f}' for v in flooded)}): "
+        f"(flooded: {', '.join(f'{v:.0f}' for v in flooded)}; their median {median / quiet:.2f}x): "
         + ("met" if ratio_ok else "**missed**")
     )
     return trips, ratio
@@ -229,7 +282,7 @@ def section(run: FloodRun, seconds: int, command: str) -> str:
         "window", "cycles", "skipped slots", "wake-up p50 / p99 / max (us)",
         "p99 with lateness (us)", "compute p50 / p99 / max (us)",
         "trips logged (unexplained); limit would raise",
-        "steal (s)", "cyclictest late", "requests sent/errors",
+        "steal (s)", "cyclictest p99 (us)", "cyclictest late", "requests sent/errors",
     ]  # fmt: skip
     trips, ratio = verdicts(run.windows)
     starts = [w.start_reply.get("ok") for w in run.windows]
@@ -241,6 +294,10 @@ def section(run: FloodRun, seconds: int, command: str) -> str:
         "",
         f"- Targets: 0 deadline trips not explained by a host stall: {trips}; flooded wake-up "
         f"p99 within {P99_RATIO}x of the quiet windows' median p99: {ratio}.",
+        f"- The flood's own cost (proposed target, see the notes): the flooded windows' median "
+        f"wake-up p99 within {P99_RATIO}x of the burners windows' median: "
+        f"{flood_share(run.windows)}.",
+        f"- Median wake-up p99 of the quiet / burners / flooded windows: {shares(run.windows)}.",
         f"- {command}: {len(run.windows)} windows of {seconds} s, in the order shown, one "
         "daemon (config/sim.yaml, recording, live view on a free port); each window starts the "
         f"paper task (started: {starts}); {resets} resets from FAULT between windows; exit code "

@@ -7,8 +7,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from benchmarks import datapath_can, datapath_results
-from benchmarks.datapath_run import CyclictestSpan, wake_latency_slept_ns, would_trip
+from benchmarks import datapath_can, datapath_flood, datapath_results
+from benchmarks.datapath_run import (
+    CyclictestSpan,
+    StealSampler,
+    wake_latency_slept_ns,
+    would_trip,
+)
 
 from irb6_hil.analysis.loader import LogEvent
 from irb6_hil.record.signals import LOG_ERROR
@@ -92,9 +97,31 @@ def test_a_trip_is_explained_by_a_host_stall_in_its_span_or_the_one_before() -> 
     stalled = CyclictestSpan(0, 10, 0.5, None)
     calm = [CyclictestSpan(10 * i, 10 * (i + 1), 0.0, None) for i in (1, 2)]
     spans = [stalled, *calm]
-    assert datapath_can.explained(_trip(5, "x"), spans)
-    assert datapath_can.explained(_trip(15, "x"), spans)
-    assert not datapath_can.explained(_trip(25, "x"), spans)
+    assert datapath_can.explanation(_trip(5, "x"), spans, None) == "span"
+    assert datapath_can.explanation(_trip(15, "x"), spans, None) == "span"
+    assert not datapath_can.explained(_trip(25, "x"), spans, None)
+
+
+def test_a_period_of_one_vcpus_steal_just_before_a_trip_explains_it() -> None:
+    """Per-vCPU steal sampled over time: 10 ms on one vCPU in the half second before a trip
+    explains it (a loop period is 8.3 ms); the same 10 ms spread over both vCPUs does not, nor
+    steal that ended more than half a second before."""
+    ms, s = 1_000_000, 1_000_000_000
+    steal = StealSampler()
+    steal.samples = [
+        (0, [0, 0]),
+        (s, [0, 0]),
+        (s + 20 * ms, [10 * ms, 0]),  # one vCPU lost 10 ms
+        (3 * s, [10 * ms, 0]),
+        (3 * s + 20 * ms, [15 * ms, 5 * ms]),  # both lost 5 ms
+        (4 * s, [15 * ms, 5 * ms]),
+    ]
+    assert datapath_can.explanation(_trip(s + 100 * ms, "x"), [], steal) == "vcpu"
+    assert datapath_can.burst_ns(_trip(s + 100 * ms, "x"), steal) == 10 * ms
+    assert not datapath_can.explained(_trip(2 * s, "x"), [], steal)
+    assert datapath_can.burst_ns(_trip(3 * s + 100 * ms, "x"), steal) == 5 * ms
+    assert not datapath_can.explained(_trip(3 * s + 100 * ms, "x"), [], steal)
+    assert datapath_can.burst_ns(_trip(9 * s, "x"), steal) == 0  # after the last sample
 
 
 def test_a_part_rewritten_keeps_the_other_parts_and_the_notes(tmp_path: Path) -> None:
@@ -119,3 +146,26 @@ def test_a_part_is_written_into_a_file_that_holds_only_notes(tmp_path: Path) -> 
     text = path.read_text()
     assert "fresh" in text and text.rstrip().endswith("kept")
     assert text.index("## Part 1: new") < text.index("## Notes")
+
+
+def _window(kind: str, p99_us: float) -> datapath_flood.FloodWindow:
+    """A window whose wake-up latencies have the given p99 (all equal), cyclictest not run."""
+    window = datapath_flood.FloodWindow(kind, CyclictestSpan(0, 1, 0.0, None), {}, False)
+    window.timing = {"wake_latency": np.full(100, p99_us * 1e3)}
+    return window
+
+
+def test_the_floods_own_cost_is_judged_against_the_burners_windows() -> None:
+    """Busy CPUs slow every wake-up (the burners windows show it without the flood): the flood's
+    own share compares the flooded windows' median p99 with the burners windows', while the
+    issue's target compares the worst flooded window with the quiet windows' median."""
+    q, b, f = datapath_flood.QUIET, datapath_flood.BURNERS, datapath_flood.FLOODED
+    windows = [_window(k, v) for k, v in [(q, 50), (b, 70), (f, 65), (q, 60), (b, 80), (f, 90)]]
+    _, ratio = datapath_flood.verdicts(windows)
+    assert ratio.startswith("worst flooded p99 90 us = 1.64x the quiet median 55 us")
+    assert ratio.endswith("**missed**")
+    assert datapath_flood.flood_share(windows) == "78 against 75 us = 1.03x: met"
+    windows.append(_window(f, 200))
+    assert datapath_flood.flood_share(windows).endswith("1.20x: met")  # 90 / 75
+    windows.append(_window(f, 300))
+    assert datapath_flood.flood_share(windows).endswith("**missed**")  # 145 / 75
