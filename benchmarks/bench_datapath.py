@@ -17,8 +17,8 @@ loop moves into a process of its own.
    ``--can-seconds`` (default ``$BENCH_CAN_MINUTES`` minutes, else 10): false TPDO, sensor and
    deadline trips, host stalls apart.
 
-    python -m benchmarks.bench_datapath [--parts 1,2,3] [--seconds 38] [--window-seconds 20]
-        [--windows 9] [--can-seconds 600] [--no-cyclictest]
+    python -m benchmarks.bench_datapath [--parts 1,2,3] [--seconds 38] [--window-seconds 12]
+        [--windows 15] [--can-seconds 600] [--no-cyclictest]
 
 Results in benchmarks/results_datapath.md (one section per part; a part run alone keeps the
 others' sections).
@@ -184,9 +184,11 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="bench_datapath", description=__doc__.split("\n\n")[0])
     parser.add_argument("--parts", default="1,2,3", help="which parts, e.g. 1,3")
     parser.add_argument("--seconds", type=int, default=38, help="part 1's span")
-    parser.add_argument("--window-seconds", type=int, default=20, help="part 2's windows")
     parser.add_argument(
-        "--windows", type=int, default=9, help="part 2: quiet, burners, flooded, quiet, ..."
+        "--window-seconds", type=int, default=12, help="part 2's windows (short: the host drifts)"
+    )
+    parser.add_argument(
+        "--windows", type=int, default=15, help="part 2: quiet, burners, flooded, quiet, ..."
     )
     parser.add_argument(
         "--can-seconds", type=float, help="part 3's length (default $BENCH_CAN_MINUTES or 10 min)"
