@@ -48,15 +48,20 @@ def test_a_task_counts_its_time_from_the_end_of_its_move() -> None:
     np.testing.assert_array_equal(without_move.time_s, [0.5, 1.0])
 
 
+SECOND_SETPOINT_N = -30.0  # the second task's own, given with its start (the configured: -40)
+
+
 def _two_tasks_and_a_third_cut_off(config: Path, directory: Path) -> tuple[Path, list[Any]]:
-    """Two paper tasks run to the end offline, idle between them, then a third that the log
-    ends in; the run's log and the metrics the daemon reported at the end of each task."""
+    """Two paper tasks run to the end offline, idle between them, the second with its own force
+    setpoint, then a third that the log ends in; the run's log and the metrics the daemon
+    reported at the end of each task."""
     cycle, stepper = open_offline_cycle(config, [f"record.directory={directory}"])
     reported = []
+    own = cycle.config.task.model_copy(update={"force_setpoint_n": SECOND_SETPOINT_N})
     try:
         stepper.run_until(lambda: False, 30)
-        for _ in range(2):
-            cycle.command("start", {})
+        for args in ({}, {"task_config": own}):
+            cycle.command("start", args)
             stepper.run_until(lambda: cycle.task_done() and cycle.is_stopped(), 3000)
             reported.append(cycle.snapshot()["metrics"])
             stepper.run_until(lambda: False, 40)
@@ -72,19 +77,21 @@ def _two_tasks_and_a_third_cut_off(config: Path, directory: Path) -> tuple[Path,
 def test_each_task_has_the_metrics_the_daemon_reported(config_dir: Path, tmp_path: Path) -> None:
     """The second task starts long after the log did, so the run-wide impact time is not its
     own; per task, the numbers are those of the daemon's status (offline: periods exact), to
-    the log's resolution, saturation and the time at the bounds included."""
+    the log's resolution, saturation and the time at the bounds included. The second task's
+    errors are against its own setpoint (given with its start), in the daemon and here."""
     run_dir, reported = _two_tasks_and_a_third_cut_off(
         config_dir / "paper-flat.yaml", tmp_path / "run"
     )
     log = load_log(run_dir)
-    tasks = split_tasks(log_metrics_input(log), log.trips())
+    setpoint_z = log.table(["/irb6/setpoint"])["setpoint.force.z"]
+    tasks = split_tasks(log_metrics_input(log), log.trips(), setpoint_z)
     assert [t.index for t in tasks] == [1, 2, 3]
     assert tasks[1].start_t > tasks[0].end_t > tasks[0].start_t > 0
     assert [t.log_ends for t in tasks] == [False, False, True]
     for task, daemon in zip(tasks[:2], reported, strict=True):
         analysed = task.metrics.as_dict()
         for key, value in daemon.items():
-            if key in ("task_phase", "cycles"):
+            if key in ("task_phase", "cycles", "cycles_not_kept"):
                 continue
             # the log keeps forces to 1 mN (their resolution), times exactly; the time at the
             # bounds is derived from the logged values (their rounding moves a few cycles)
@@ -93,6 +100,9 @@ def test_each_task_has_the_metrics_the_daemon_reported(config_dir: Path, tmp_pat
                 tolerance = 0.2
             assert analysed[key] == pytest.approx(value, abs=tolerance), (task.index, key)
     assert tasks[1].metrics.impact_time_s < 2.0 < tasks[1].start_t
+    assert reported[1]["slide_mean_fz_n"] == pytest.approx(SECOND_SETPOINT_N, abs=3.0)
+    assert abs(reported[1]["slide_mean_error_n"]) < 3.0  # against -30 N, not the configured -40
+    assert [daemon["cycles_not_kept"] for daemon in reported] == [0, 0]
     assert np.isnan(tasks[2].metrics.impact_time_s)  # cut off before its contact
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -14,7 +15,7 @@ from irb6_hil.composition import load_config
 from irb6_hil.errors import Irb6Error
 from irb6_hil.runtime.cycle import DataPathCycle
 from irb6_hil.runtime.cycle_recording import MAX_KEPT_TRIPS, EventLog
-from irb6_hil.runtime.cycle_task import TaskSession
+from irb6_hil.runtime.cycle_task import TRACE_MARGIN_S, TaskSession
 from irb6_hil.safety.events import EVENT_STATE, EVENT_TRIP, SafetyEvent
 
 
@@ -58,7 +59,7 @@ def test_a_finished_task_reports_its_metrics_and_an_ended_one_none(config_dir: P
     """finish() closes the task with its metrics (against the configured setpoint) and the stop
     message the cycle passes on; a task a stop ends early has no metrics; idle reads "idle"."""
     config = load_config(config_dir / "sim.yaml")
-    session = TaskSession(config.task, 100, config.task.force_setpoint_n)
+    session = TaskSession(config.task, 1 / 120)
     assert session.phase == "idle"
     session.begin(np.asarray(config.task.start_position_m))
     assert session.active and session.phase == session.runner.phase.value != "idle"
@@ -84,3 +85,28 @@ def test_a_command_before_open_is_refused_naming_it(config_dir: Path) -> None:
     with pytest.raises(Irb6Error, match="start refused: the data path is not open"):
         cycle.command("start", {})
     assert cycle.drivers is None and cycle.state == "IDLE"
+
+
+def test_a_started_task_is_judged_by_its_own_setpoint_and_cycles_past_the_trace_are_counted(
+    config_dir: Path,
+) -> None:
+    """The trace is sized for the configured task (its longest duration and a margin); a task
+    loaded by a start compares against its own force setpoint, and the cycles of a task longer
+    than the trace are counted in its metrics, never written past the arrays' end."""
+    config = load_config(config_dir / "sim.yaml")
+    session = TaskSession(config.task, 1 / 120)
+    assert session.force_setpoint_n == config.task.force_setpoint_n
+    expected = (config.task.longest_duration_s() + TRACE_MARGIN_S) * 120
+    assert session.trace.capacity == math.ceil(expected)
+    slow = config.task.model_copy(update={"force_setpoint_n": -25.0})
+    session.load(slow)
+    session.begin(np.asarray(config.task.start_position_m))
+    engaged = np.ones(3, dtype=bool)
+    for _ in range(session.trace.capacity + 7):
+        session.setpoint(1 / 120, engaged, np.zeros(3))
+        session.observe(np.array([0.0, 0.0, -25.0]), True, False, np.zeros(9, dtype=bool))
+    session.finish()
+    assert session.metrics is not None
+    assert session.metrics["cycles_not_kept"] == 7
+    assert session.trace.count == session.trace.capacity
+    assert session.force_setpoint_n == -25.0

@@ -42,7 +42,6 @@ from irb6_hil.errors import ConfigError, DriverError, Irb6Error
 from irb6_hil.record.replay_inputs import conversions_at, rebuild_period, rebuild_wrench
 from irb6_hil.record.signals import (
     COMMAND,
-    INPUT,
     META_RUN,
     META_SOURCE,
     MOTORS,
@@ -56,12 +55,6 @@ from irb6_hil.runtime.cycle_api import SlotInfo
 from irb6_hil.runtime.settings import CycleSettings
 
 FloatArray = npt.NDArray[np.float64]
-
-
-def _float64(halves: npt.NDArray[np.int64], width: int) -> FloatArray:
-    """int32 halves (as logged, one row per cycle) back into float64 values."""
-    pairs = np.ascontiguousarray(halves.astype(np.int32))
-    return pairs.view(np.float64).reshape(-1, width)
 
 
 @dataclass(frozen=True)
@@ -98,8 +91,6 @@ class ReplayInputs:
                 "be replayed; record a run of the daemon's path (`irb6-hil run`, or `irb6-hil sim "
                 "--record` on its default path) to replay it"
             )
-        if INPUT in run.channels:
-            return cls._from_layout_1(run)
         sensor, timing = run.channels[SENSOR], run.channels[TIMING]
         motors = run.channels.get(MOTORS)
         if "wrench_residual" not in sensor or motors is None or "position" not in motors:
@@ -121,21 +112,9 @@ class ReplayInputs:
             conversion_offset=offset,
         )
 
-    @classmethod
-    def _from_layout_1(cls, run: RunLog) -> ReplayInputs:
-        """Layout 1 logged the inputs as float64 bits on ``/irb6/input``."""
-        inputs = run.channels[INPUT]
-        return cls(
-            wrench=_float64(inputs["wrench_bits"], 6),
-            motor_position=_float64(inputs["motor_position_bits"], 5),
-            motor_flags=inputs["flags"],
-            period_s=_float64(inputs["period_bits"], 1)[:, 0],
-            **_logged_as_is(run),
-        )
-
 
 def _logged_as_is(run: RunLog) -> dict[str, npt.NDArray[Any]]:
-    """The inputs every layout logs as they were: counts, sensor flags, slot timing, digest."""
+    """The inputs the log holds as they were: counts, sensor flags, slot timing, digest."""
     sensor, timing = run.channels[SENSOR], run.channels[TIMING]
     return {
         "raw": sensor["counts"],

@@ -14,6 +14,7 @@ periods and the log's clock is the deadlines, so the times differ by the wake-up
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -61,9 +62,13 @@ def task_spans(phase: npt.NDArray[np.str_]) -> list[tuple[int, int]]:
     return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
-def task_series(series: MetricsInput, first: int, stop: int) -> MetricsInput:
+def task_series(
+    series: MetricsInput, first: int, stop: int, setpoint_z: npt.NDArray[Any] | None = None
+) -> MetricsInput:
     """One task's cycles as the daemon keeps them: move cycles out, time from the move's end
-    (or from the cycle before the task's first, when there is no move)."""
+    (or from the cycle before the task's first, when there is no move). The force setpoint is
+    the task's own, the logged z setpoint at its first engaged cycle (a task a start command
+    named may differ from the configured one), else the run's."""
     phase = series.phase[first:stop]
     t = series.time_s
     moves = np.flatnonzero(phase == MOVE_PHASE)
@@ -73,10 +78,14 @@ def task_series(series: MetricsInput, first: int, stop: int) -> MetricsInput:
     base_index = first + int(moves[-1]) if moves.size else max(first - 1, 0)
     base = t[base_index]
     keep = np.flatnonzero(phase != MOVE_PHASE) + first
+    force_setpoint_z_n = series.force_setpoint_z_n
+    engaged = np.flatnonzero(series.engaged_z[first:stop]) + first
+    if setpoint_z is not None and engaged.size:
+        force_setpoint_z_n = float(setpoint_z[engaged[0]])
     return MetricsInput(
         time_s=t[keep] - base,
         force_n=series.force_n[keep],
-        force_setpoint_z_n=series.force_setpoint_z_n,
+        force_setpoint_z_n=force_setpoint_z_n,
         phase=series.phase[keep],
         engaged_z=series.engaged_z[keep],
         sensor_saturated=None if series.sensor_saturated is None else series.sensor_saturated[keep],
@@ -86,8 +95,11 @@ def task_series(series: MetricsInput, first: int, stop: int) -> MetricsInput:
     )
 
 
-def split_tasks(series: MetricsInput, trips: list[LogEvent]) -> list[TaskRun]:
-    """Every task of a run, with its metrics and the trips that fell while it ran."""
+def split_tasks(
+    series: MetricsInput, trips: list[LogEvent], setpoint_z: npt.NDArray[Any] | None = None
+) -> list[TaskRun]:
+    """Every task of a run, with its metrics (against each task's own force setpoint where the
+    logged z setpoint ``setpoint_z`` is given) and the trips that fell while it ran."""
     t = series.time_s
     period = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     tasks = []
@@ -105,7 +117,7 @@ def split_tasks(series: MetricsInput, trips: list[LogEvent]) -> list[TaskRun]:
                 last_phase=str(series.phase[stop - 1]),
                 trips=inside,
                 log_ends=stop == t.size,
-                metrics=compute_metrics(task_series(series, first, stop)),
+                metrics=compute_metrics(task_series(series, first, stop, setpoint_z)),
             )
         )
     return tasks

@@ -32,6 +32,7 @@ def analyse(path: Path, plot_dir: Path | None, validate_crcs: bool) -> dict[str,
     from irb6_hil.analysis.log_metrics import log_metrics_input
     from irb6_hil.analysis.tasks import split_tasks
     from irb6_hil.metrics import compute_metrics
+    from irb6_hil.record.signals import SETPOINT
 
     log = load_log(path, validate_crcs=validate_crcs)
     result: dict[str, Any] = {"log": str(path), "truncated": log.truncated}
@@ -39,7 +40,8 @@ def analyse(path: Path, plot_dir: Path | None, validate_crcs: bool) -> dict[str,
     if log.cycles:
         series = log_metrics_input(log)
         result.update(compute_metrics(series).as_dict())
-        result["tasks"] = [task.as_dict() for task in split_tasks(series, trips)]
+        setpoint_z = log.table([SETPOINT])["setpoint.force.z"]
+        result["tasks"] = [task.as_dict() for task in split_tasks(series, trips, setpoint_z)]
     result["timing"] = log.timing_summary()
     result["trips"] = [{"t": e.t, "message": e.message} for e in trips]
     if plot_dir is not None and log.cycles:

@@ -57,7 +57,6 @@ COMMAND = f"{NAMESPACE}/command"
 TIMING = f"{NAMESPACE}/timing"
 SUPERVISOR = f"{NAMESPACE}/supervisor"
 
-INPUT = f"{NAMESPACE}/input"  # the data path's inputs as float64 bits: not written, replay reads it
 
 SENSOR_CONVERSION = "sensor_conversion"  # event name: the force sensor's (scale, offset) as JSON
 

@@ -63,7 +63,6 @@ from irb6_hil.safety import (
 )
 from irb6_hil.safety.recovery import RecoveryMotion
 from irb6_hil.sensing.estimator import WrenchEstimator
-from irb6_hil.sim.runner import expected_duration_s
 from irb6_hil.task.runner import TaskRunner
 
 _POWER_REMOVED = (DriveState.DISABLED, DriveState.CLOSED)
@@ -99,8 +98,7 @@ class DataPathCycle:
         self._motor_map = self.loop.motor_map
         self.estimator = WrenchEstimator(self._kinematics)
         self.controller = AdaptiveImpedanceController(config.controller, self.period_s)
-        capacity = math.ceil(expected_duration_s(config) / self.period_s)
-        self._task = TaskSession(config.task, capacity, config.task.force_setpoint_n)
+        self._task = TaskSession(config.task, self.period_s)
         # The robot model lets an axis run position_tolerance_deg past its nominal range (the
         # tool-down pose sits exactly on axis 4's end); the safety layer uses the same envelope.
         tolerance = robot.joints.position_tolerance_deg

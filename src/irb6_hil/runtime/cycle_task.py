@@ -3,6 +3,7 @@ the trace its metrics come from when it ends."""
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -12,19 +13,30 @@ from irb6_hil.runtime.task_metrics import TaskMetricsTrace
 from irb6_hil.task.config import TaskConfig
 from irb6_hil.task.runner import TaskRunner
 
+TRACE_MARGIN_S = 1.5  # room in the trace past the configured task's longest duration
+
 
 class TaskSession:
-    """One task run at a time; ``active`` from ``begin`` until it finishes or a stop ends it."""
+    """One task run at a time; ``active`` from ``begin`` until it finishes or a stop ends it.
 
-    def __init__(self, task: TaskConfig, trace_capacity: int, force_setpoint_n: float) -> None:
+    The metrics trace is allocated once, for the configured task (the loop's memory is locked:
+    a task started later gets no new arrays between cycles). A started task's metrics compare
+    against its own force setpoint; cycles past the trace's end are counted and reported."""
+
+    def __init__(self, task: TaskConfig, period_s: float) -> None:
         self.runner = TaskRunner(task)
-        self.trace = TaskMetricsTrace(trace_capacity)
-        # The metrics compare against the configured task's setpoint.
-        self._force_setpoint_n = force_setpoint_n
+        capacity = math.ceil((task.longest_duration_s() + TRACE_MARGIN_S) / period_s)
+        self.trace = TaskMetricsTrace(capacity)
+        self._force_setpoint_n = task.force_setpoint_n
         self.time_s = 0.0
         self.active = False
         self.done = False
         self.metrics: dict[str, Any] | None = None  # the last finished task's
+
+    @property
+    def force_setpoint_n(self) -> float:
+        """The z force setpoint the metrics compare against: the loaded task's."""
+        return self._force_setpoint_n
 
     @property
     def phase(self) -> str:
@@ -34,6 +46,7 @@ class TaskSession:
     def load(self, task: TaskConfig) -> None:
         """Run ``task`` from the next ``begin`` on (a start command that names its task)."""
         self.runner = TaskRunner(task)
+        self._force_setpoint_n = task.force_setpoint_n
 
     def begin(self, tool_m: np.ndarray) -> None:
         """Start the loaded task from the tool position ``tool_m``, forgetting the last one."""
@@ -64,6 +77,7 @@ class TaskSession:
         phase = self.runner.phase.value
         metrics: dict[str, Any] = dict(self.trace.metrics(self._force_setpoint_n).as_dict())
         metrics["task_phase"] = phase
+        metrics["cycles_not_kept"] = self.trace.not_kept  # past the trace's end: not in them
         self.metrics = metrics
         return f"task {phase}"
 

@@ -30,11 +30,13 @@ class TaskMetricsTrace:
         self.saturated = np.zeros(capacity, dtype=bool)
         self.at_bound = np.zeros((capacity, 3, 3), dtype=bool)  # f/kp/kd x axis
         self.count = 0
+        self.not_kept = 0  # cycles past the capacity
         self._time_base_s = 0.0  # the last move cycle's time
 
     def clear(self) -> None:
         """Forget the previous task."""
         self.count = 0
+        self.not_kept = 0
         self._time_base_s = 0.0
 
     def append(  # noqa: PLR0917 (one cycle's values, positional on the hot path)
@@ -53,6 +55,7 @@ class TaskMetricsTrace:
             return
         index = self.count
         if index >= self.capacity:
+            self.not_kept += 1
             return
         self.time_s[index] = time_s - self._time_base_s
         self.force_n[index] = force_n

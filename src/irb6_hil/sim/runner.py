@@ -51,12 +51,9 @@ class SimTrace:
 
 
 def expected_duration_s(config: SimSettings) -> float:
-    """An upper bound on how long the task can take, for preallocating the trace."""
-    task = config.task
-    approach = task.approach_max_distance_m / task.approach_speed_m_per_s
-    slide = task.slide_distance_m / task.slide_speed_m_per_s + 2.0 * task.slide_ramp_s
-    retract = task.retract_distance_m / task.retract_speed_m_per_s + 0.2
-    return approach + task.settle_s + slide + retract + TAIL_S + 1.0
+    """An upper bound on how long the simulation runs (the task, its tail and a second's
+    margin), for preallocating the trace."""
+    return config.task.longest_duration_s() + TAIL_S + 1.0
 
 
 # The trace buffer: one row per cycle, the time, then three columns for each of these signals

@@ -55,3 +55,12 @@ class TaskConfig(Section):
     )
     retract_speed_m_per_s: float = Field(default=0.020, gt=0.0, le=0.25)
     retract_distance_m: float = Field(default=0.02, gt=0.0, le=0.5)
+
+    def longest_duration_s(self) -> float:
+        """An upper bound on how long the task's phases take: the whole approach without
+        contact, the settle, the slide with both speed ramps, the retract and 0.2 s for its
+        stop (for preallocating per-cycle buffers)."""
+        approach = self.approach_max_distance_m / self.approach_speed_m_per_s
+        slide = self.slide_distance_m / self.slide_speed_m_per_s + 2.0 * self.slide_ramp_s
+        retract = self.retract_distance_m / self.retract_speed_m_per_s + 0.2
+        return approach + self.settle_s + slide + retract
