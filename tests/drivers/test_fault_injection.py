@@ -42,15 +42,16 @@ class Run:
 
 
 def run_schedule(
-    drivers: Drivers, specs: list[str], cycles: int = 132
+    drivers: Drivers, specs: list[str], cycles: int = 132, first_cycle: int = 0
 ) -> tuple[Run, FaultInjector]:
-    """Cycle the drivers with the injector applied at the start of every cycle."""
+    """Cycle the drivers with the injector applied at the start of every cycle (the first at
+    ``first_cycle`` periods: the daemon's first cycle reads at one period)."""
     injector = FaultInjector(drivers, parse_fault_specs(specs))
     world = drivers.world
     assert world is not None and isinstance(world.plant, FakePlant)
     drivers.actuator.enable()
     run = Run()
-    for cycle in range(cycles):
+    for cycle in range(first_cycle, first_cycle + cycles):
         t_s = cycle * PERIOD
         world.plant.extra_wrench[2] = 10.0 + 20.0 * t_s  # a load that keeps changing
         injector.apply(t_s)
@@ -134,3 +135,16 @@ def test_heartbeat_loss_on_the_bus_peer() -> None:
         assert unsupported == ("0.1:heartbeat_loss",)
     finally:
         daq.close()
+
+
+def test_a_one_shot_at_the_runs_start_fires_once(drivers: Drivers) -> None:
+    """A one-shot scheduled at 0 s, before the daemon's first cycle (one period in), fires with
+    that cycle, once: the encoder reads offset (a CAN drive's TPDO a cycle later) and never jumps
+    again."""
+    baseline, _ = run_schedule(drivers, [], cycles=1, first_cycle=1)
+    run, injector = run_schedule(drivers, ["0:encoder_glitch:2=400"], cycles=12, first_cycle=1)
+    assert injector.unsupported == ()
+    jump = run.position[2][1] - baseline.position[0][1]
+    assert jump == pytest.approx(400 * 2 * np.pi / 4000, abs=5e-3)
+    later = run.position[-1][1] - run.position[2][1]
+    assert abs(later) < 5e-3  # once: no second jump

@@ -64,7 +64,7 @@ class FaultInjector:
             fault.spec() for fault in relevant.faults if not self._supports(fault.kind)
         )
         self._active: tuple[Fault, ...] = ()
-        self._last_s: float | None = None
+        self._last_s = 0.0  # a one-shot at the run's start fires with the first cycle after it
 
     def _target(self, kind: str) -> FaultTarget | None:
         return self._sensor if kind in SENSOR_KINDS else self._drive
@@ -92,9 +92,8 @@ class FaultInjector:
                 if fault not in before:
                     self._send(fault, True)
             self._active = active
-        if self._last_s is not None:
-            for fault in self._shots.started_between(self._last_s, t_s):
-                self._send(fault, True)
+        for fault in self._shots.started_between(self._last_s, t_s):
+            self._send(fault, True)
         self._last_s = t_s
 
 
