@@ -83,8 +83,7 @@ def test_each_task_has_the_metrics_the_daemon_reported(config_dir: Path, tmp_pat
         config_dir / "paper-flat.yaml", tmp_path / "run"
     )
     log = load_log(run_dir)
-    setpoint_z = log.table(["/irb6/setpoint"])["setpoint.force.z"]
-    tasks = split_tasks(log_metrics_input(log), log.trips(), setpoint_z)
+    tasks = split_tasks(log_metrics_input(log), log.trips(), log.logged_force_setpoint_z())
     assert [t.index for t in tasks] == [1, 2, 3]
     assert tasks[1].start_t > tasks[0].end_t > tasks[0].start_t > 0
     assert [t.log_ends for t in tasks] == [False, False, True]

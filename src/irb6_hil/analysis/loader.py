@@ -78,6 +78,9 @@ class Gap:
     reason: str
 
 
+_METRICS_TOPICS = (SENSOR, CONTROLLER, SETPOINT, SUPERVISOR)  # what metrics_input reads
+
+
 @dataclass
 class RunLog:
     """A loaded run. ``channels[topic][key]`` arrays have one row per message of that channel."""
@@ -135,7 +138,7 @@ class RunLog:
         The force setpoint is the configured ``task.force_setpoint_n`` when the resolved config was
         recorded, otherwise the logged setpoint on z at the first engaged cycle.
         """
-        table = self.table([SENSOR, CONTROLLER, SETPOINT, SUPERVISOR])
+        table = self.table(_METRICS_TOPICS)
         engaged = table["controller.engaged.z"] != 0
         if force_setpoint_z_n is None:
             force_setpoint_z_n = self._force_setpoint(table, engaged)
@@ -147,6 +150,13 @@ class RunLog:
             phase=table["supervisor.phase"].astype(str),
             engaged_z=engaged,
         )
+
+    def logged_force_setpoint_z(self) -> npt.NDArray[np.float64] | None:
+        """The logged z force setpoint per cycle, row for row with :meth:`metrics_input` (each
+        task's own: a task given with a start command may have another than the config's);
+        None for a log without the setpoint channel."""
+        column = self.table(_METRICS_TOPICS).get("setpoint.force.z")
+        return None if column is None else np.asarray(column, dtype=np.float64)
 
     def _force_setpoint(self, table: Columns, engaged: npt.NDArray[np.bool_]) -> float:
         config = self.config() or {}

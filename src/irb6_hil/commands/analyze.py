@@ -32,7 +32,6 @@ def analyse(path: Path, plot_dir: Path | None, validate_crcs: bool) -> dict[str,
     from irb6_hil.analysis.log_metrics import log_metrics_input
     from irb6_hil.analysis.tasks import split_tasks
     from irb6_hil.metrics import compute_metrics
-    from irb6_hil.record.signals import SETPOINT
 
     log = load_log(path, validate_crcs=validate_crcs)
     result: dict[str, Any] = {"log": str(path), "truncated": log.truncated}
@@ -40,7 +39,7 @@ def analyse(path: Path, plot_dir: Path | None, validate_crcs: bool) -> dict[str,
     if log.cycles:
         series = log_metrics_input(log)
         result.update(compute_metrics(series).as_dict())
-        setpoint_z = log.table([SETPOINT])["setpoint.force.z"]
+        setpoint_z = log.logged_force_setpoint_z()
         result["tasks"] = [task.as_dict() for task in split_tasks(series, trips, setpoint_z)]
     result["timing"] = log.timing_summary()
     result["trips"] = [{"t": e.t, "message": e.message} for e in trips]
