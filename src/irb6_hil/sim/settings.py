@@ -10,17 +10,16 @@ from __future__ import annotations
 from typing import Protocol
 
 from irb6_hil.control.config import ControllerConfig
-from irb6_hil.drivers.config import DriversConfig
-from irb6_hil.drivers.settings import CycleRate
+from irb6_hil.drivers.settings import DriverSettings
 from irb6_hil.record.config import RecordConfig
-from irb6_hil.robot.config import RobotConfig
 from irb6_hil.sim.config import PlantConfig
 from irb6_hil.task.config import TaskConfig
 
 
-class SimSettings(Protocol):
-    """What a simulation reads: the plant, the robot, the drivers, the task and the loop rate;
-    the experiment runner and its recording also the controller and the record section."""
+class SimSettings(DriverSettings, Protocol):
+    """What a simulation reads: the drivers' settings (drivers, robot, loop rate: it builds
+    drivers), the plant and the task; the experiment runner and its recording also the
+    controller and the record section."""
 
     @property
     def controller(self) -> ControllerConfig: ...
@@ -32,16 +31,7 @@ class SimSettings(Protocol):
     def task(self) -> TaskConfig: ...
 
     @property
-    def robot(self) -> RobotConfig: ...
-
-    @property
-    def drivers(self) -> DriversConfig: ...
-
-    @property
     def record(self) -> RecordConfig: ...
-
-    @property
-    def runtime(self) -> CycleRate: ...
 
     def model_dump_json(self) -> str:
         """The configuration as JSON, as recorded beside a run."""
