@@ -18,7 +18,10 @@ loop moves into a process of its own.
    deadline trips, host stalls apart.
 
     python -m benchmarks.bench_datapath [--parts 1,2,3] [--seconds 38] [--window-seconds 12]
-        [--windows 15] [--can-seconds 600] [--no-cyclictest]
+        [--windows 15] [--can-seconds 600] [--no-cyclictest] [--keep DIR]
+
+``--keep DIR`` works in DIR and leaves the daemons' logs, MCAP files and cyclictest output there
+for analysis (``irb6-hil analyze DIR/p3/logs/...``); without it a temporary directory is removed.
 
 Results in benchmarks/results_datapath.md (one section per part; a part run alone keeps the
 others' sections).
